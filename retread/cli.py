@@ -1,0 +1,187 @@
+"""The ``retread`` command line. Bad input exits with code 2 and one line naming the fix."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from retread.errors import RetreadError
+from retread.planning.predict import DEFAULT_DOMAIN
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="Plan, predict, adapt and execute sequences of trained options.")
+zoo_app = typer.Typer(no_args_is_help=True, help="Inspect the shipped trained options.")
+app.add_typer(zoo_app, name="zoo")
+console = Console()
+
+DomainOpt = typer.Option(DEFAULT_DOMAIN, "--domain", "-d", help="kinematic (fast numpy) or kinova3 (robosuite/MuJoCo)")
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:5.1f}%"
+
+
+def _interval(d: dict) -> str:
+    return f"{_pct(d['rate'])} [{_pct(d['low'])}, {_pct(d['high'])}] n={d['n']}"
+
+
+def _prediction_table(prediction) -> Table:
+    table = Table(title=f"{prediction.task} on {prediction.domain}: pair predictions (no execution)")
+    table.add_column("pair")
+    for name in ("competence", "coverage", "classifier", "connected"):
+        table.add_column(f"{name}\noverlap → P(pair)", justify="right")
+    table.add_column("verdict")
+    for pair in prediction.pairs:
+        cells = [f"{e.overlap:.2f} → {_pct(e.predicted_success)}" for e in pair.estimates.values()]
+        style = {"composable": "green", "not composable": "red"}.get(pair.verdict, "yellow")
+        table.add_row(f"{pair.upstream} → {pair.downstream}", *cells, f"[{style}]{pair.verdict}[/{style}]")
+    return table
+
+
+@app.command("predict")
+def predict_cmd(
+    task: str = typer.Argument("pick_place"),
+    domain: str = DomainOpt,
+    estimator: str = typer.Option("competence", help="competence, coverage, classifier or connected: which one gives the verdict"),
+    threshold: float = typer.Option(0.8, help="overlap at or above which a pair is called composable"),
+    seed: int = typer.Option(0),
+    as_json: bool = typer.Option(False, "--json", help="print the prediction as JSON"),
+):
+    """Plan TASK and predict each pair and the whole sequence, without running anything."""
+    from retread.planning.predict import predict
+
+    prediction = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed)
+    if as_json:
+        print(json.dumps(prediction.to_dict(), indent=2))
+        return
+    console.print("plan: " + " → ".join(str(s) for s in prediction.plan))
+    console.print(_prediction_table(prediction))
+    seq = prediction.sequence
+    console.print(f"predicted sequence success ({prediction.pairs[0].used}): {_pct(seq.success)} [{_pct(seq.low)}, {_pct(seq.high)}] (95% bootstrap)")
+
+
+@app.command("run")
+def run_cmd(
+    task: str = typer.Argument("pick_place"),
+    domain: str = DomainOpt,
+    method: str = typer.Option("none", help="how to repair pairs judged not composable: none"),
+    episodes: int = typer.Option(20, min=1),
+    seed: int = typer.Option(0),
+    estimator: str = typer.Option("competence"),
+    as_json: bool = typer.Option(False, "--json"),
+):
+    """Plan → predict → adapt → execute TASK for N episodes; predicted vs measured success."""
+    from rich.progress import Progress
+
+    from retread.planning.run import plan_and_execute
+
+    with Progress(console=console, transient=True) as bar:
+        job = bar.add_task(f"executing {task}", total=episodes)
+        report = plan_and_execute(task, domain, method=method, episodes=episodes, seed=seed, estimator=estimator,
+                                  on_episode=lambda e, _: bar.advance(job))
+    if as_json:
+        print(json.dumps(report.to_dict(), indent=2, default=float))
+        return
+    prediction = report.prediction
+    console.print("plan: " + " → ".join(str(s) for s in prediction.plan))
+    console.print(_prediction_table(prediction))
+    table = Table(title=f"predicted vs measured, {episodes} episodes, method={method}")
+    for col in ("after step", "predicted", "measured (first pass, 95% CI)", "option success (all runs)"):
+        table.add_column(col)
+    per_option = report.per_option()
+    for step, predicted, measured in zip(prediction.plan, prediction.sequence.prefix_success, report.first_pass_prefix()):
+        option = per_option.get(step.option)
+        table.add_row(str(step), _pct(predicted), _interval(measured), _interval(option) if option else "not run")
+    console.print(table)
+    console.print(f"task success (with replanning): {_interval(report.success)}")
+
+
+@app.command("train")
+def train_cmd(
+    option: str,
+    domain: str = DomainOpt,
+    steps: Optional[int] = typer.Option(None, help="total env steps (default: the YAML's total_steps)"),
+    seed: Optional[int] = typer.Option(None),
+    resume: bool = typer.Option(False, help="continue the checkpoint in --run-dir"),
+    run_dir: Optional[Path] = typer.Option(None, help="default: runs/<domain>/<option>-seed<seed>"),
+    publish: bool = typer.Option(True, help="copy the finished option into the zoo"),
+):
+    """Train OPTION independently from its own origin sampler until it converges."""
+    from retread.domains import get_domain
+    from retread.domains.training import train_independent
+    from retread.errors import choose
+
+    dom = get_domain(domain)
+    choose("option", option, dom.option_names)
+    result, entry = train_independent(dom, option, steps=steps, seed=seed, resume=resume, run_dir=run_dir,
+                                      publish_to_zoo=publish, progress=sys.stdout.isatty())
+    state = "converged" if result.converged else "did NOT converge (budget exhausted; the best policy so far is kept, marked not converged)"
+    console.print(f"{option}: {state} after {result.steps} steps; own-origin success {_interval(result.success)}; {result.wall_time:.0f} s")
+    if entry:
+        console.print(f"published to {entry.path}")
+
+
+@app.command("evaluate-option")
+def evaluate_option_cmd(
+    option: str,
+    domain: str = DomainOpt,
+    episodes: int = typer.Option(200, min=1),
+    seed: int = typer.Option(12345),
+):
+    """Success rate of a zoo option from its own origin sampler, with a 95% interval."""
+    from retread.planning.library import Library
+    from retread.skills.rollout import rollout
+    from retread.stats import rate_with_interval
+
+    library = Library.of(domain)
+    loaded = library.option(option)
+    env = library.domain.make_env(option)
+    outcomes = [e.success for e in rollout(env, loaded.policy, episodes, seed)]
+    env.close()
+    console.print(f"{option} ({domain}) from its own origin: {_interval(rate_with_interval(outcomes))}")
+
+
+@zoo_app.command("list")
+def zoo_list_cmd(domain: Optional[str] = typer.Option(None, "--domain", "-d")):
+    """List the trained options in the zoo."""
+    from retread.domains import domain_names, get_domain
+    from retread.skills.zoo import list_entries
+
+    table = Table(title="retread zoo")
+    for col in ("domain", "name", "kind", "steps", "samples to conv.", "own-origin success"):
+        table.add_column(col)
+    for name in [domain] if domain else domain_names():
+        for entry in list_entries(get_domain(name).zoo_dir):
+            m = entry.manifest
+            table.add_row(name, entry.name, m.get("kind", "?"), str(m["steps"]), str(m.get("samples_to_convergence")),
+                          _interval(m["success_own_origin"]))
+    console.print(table)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        app(args=argv, standalone_mode=False)
+    except RetreadError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except typer.Exit as exc:
+        return exc.exit_code
+    except Exception as exc:  # click usage errors carry their own exit code
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            return exc.exit_code
+        if isinstance(exc, click.exceptions.Abort):
+            return 1
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,237 @@
+"""The composability oracle: predict pair and sequence success from recorded samples.
+
+Nothing is executed. For an adjacent pair (o_i, o_j) each estimator measures
+how much of o_i's result set R_i lies where o_j can start, and turns it into a
+predicted pair success ``P(o_i succeeds) * P(o_j succeeds | starts in R_i)``:
+
+- ``coverage``   paper pose distance: fraction of R_i inside the k-NN support of O_j
+- ``classifier`` k-NN two-sample density ratio: overlap coefficient E_R[min(1, p_O/p_R)]
+- ``competence`` P(o_j succeeds | start) learned from o_j's own episodes, averaged over R_i
+- ``connected``  fraction of R_i satisfying INIT_j: what "connected" alone would promise
+
+The three overlap scores (coverage, classifier, connected) treat o_j as failing
+outside its origin set and succeeding inside it at its own rate; competence
+needs no such assumption. A sequence is predicted by pushing R_1 forward
+through the chain with each option's recorded start -> end pairs
+(nearest neighbour), multiplying competences, with a bootstrap interval.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from retread.composability.distance import PoseIndex
+from retread.composability.sets import OptionRecord
+from retread.errors import choose
+from retread.skills.features import EE_POS, EE_QUAT, FeatureView
+
+Embedding = Callable[[FeatureView], np.ndarray]
+
+ESTIMATORS = ("competence", "coverage", "classifier", "connected")
+VERDICTS = ("composable", "not composable", "unknown")
+
+
+@dataclass
+class Estimate:
+    estimator: str
+    overlap: float  # in [0, 1]: how much of R_i is usable by o_j
+    predicted_success: float  # predicted P(pair succeeds)
+
+
+@dataclass
+class PairPrediction:
+    upstream: str
+    downstream: str
+    estimates: dict[str, Estimate]
+    used: str
+    verdict: str
+    samples: int  # successful upstream end states the estimate rests on
+
+    @property
+    def predicted_success(self) -> float:
+        return self.estimates[self.used].predicted_success
+
+    @property
+    def overlap(self) -> float:
+        return self.estimates[self.used].overlap
+
+    def to_dict(self) -> dict:
+        return {
+            "upstream": self.upstream,
+            "downstream": self.downstream,
+            "verdict": self.verdict,
+            "estimator": self.used,
+            "samples": self.samples,
+            "estimates": {k: {"overlap": v.overlap, "predicted_success": v.predicted_success} for k, v in self.estimates.items()},
+        }
+
+
+@dataclass
+class SequencePrediction:
+    options: tuple[str, ...]
+    success: float
+    low: float
+    high: float
+    pairs: list[PairPrediction] = field(default_factory=list)
+    prefix_success: list[float] = field(default_factory=list)  # after each option
+
+    def to_dict(self) -> dict:
+        return {
+            "options": list(self.options),
+            "predicted_success": self.success,
+            "interval": [self.low, self.high],
+            "prefix_success": self.prefix_success,
+            "pairs": [p.to_dict() for p in self.pairs],
+        }
+
+
+class _Standardiser:
+    def __init__(self, data: np.ndarray):
+        self.mean = data.mean(axis=0)
+        std = data.std(axis=0)
+        self.scale = np.where(std > 1e-9, std, 1.0)
+
+    def __call__(self, data: np.ndarray) -> np.ndarray:
+        return (data - self.mean) / self.scale
+
+
+class CompetenceModel:
+    """k-NN estimate of P(success | start) and of the end state, from an option's own episodes."""
+
+    def __init__(self, record: OptionRecord, embed: Embedding, k: int = 15):
+        episodes = record.episodes
+        starts = embed(episodes.view())
+        self.standardise = _Standardiser(starts)
+        self.tree = cKDTree(self.standardise(starts))
+        self.success = episodes.extras["success"].astype(float)
+        self.k = min(k, len(self.success))
+        ok = episodes.extras["success"]
+        self.success_tree = cKDTree(self.standardise(starts[ok])) if ok.any() else None
+        self.success_ends = episodes.extras["end_features"][ok]
+
+    def predict(self, embedded: np.ndarray) -> np.ndarray:
+        _, idx = self.tree.query(self.standardise(embedded), k=self.k)
+        return self.success[idx.reshape(len(embedded), -1)].mean(axis=1)
+
+    def forward(self, embedded: np.ndarray) -> np.ndarray:
+        """End features of the nearest recorded successful episode: where o_j would end from here."""
+        _, idx = self.success_tree.query(self.standardise(embedded), k=1)
+        return self.success_ends[idx]
+
+
+class Oracle:
+    """Predicts composability of adjacent options from their recorded sets.
+
+    ``embed`` maps a FeatureView batch to the domain's comparison space (the
+    planning layer passes the domain's ``oracle_embedding``). ``threshold`` is
+    the overlap above which a pair is called composable; with fewer than
+    ``min_samples`` successful upstream ends the verdict is ``unknown``.
+    """
+
+    def __init__(
+        self,
+        embed: Embedding,
+        *,
+        estimator: str = "competence",
+        threshold: float = 0.8,
+        min_samples: int = 30,
+        k: int = 10,
+        rotation_weight: float = 1.0,
+        bootstrap: int = 500,
+        seed: int = 0,
+    ):
+        self.embed = embed
+        self.estimator = choose("estimator", estimator, ESTIMATORS)
+        self.threshold = threshold
+        self.min_samples = min_samples
+        self.k = k
+        self.w = rotation_weight
+        self.bootstrap = bootstrap
+        self.seed = seed
+        self._competence: dict[int, CompetenceModel] = {}
+
+    def competence(self, record: OptionRecord) -> CompetenceModel:
+        key = id(record)
+        if key not in self._competence:
+            self._competence[key] = CompetenceModel(record, self.embed)
+        return self._competence[key]
+
+    # --- the four estimators -------------------------------------------------------
+    def coverage(self, ends: FeatureView, origin: FeatureView) -> float:
+        """Fraction of ends within some origin sample's own k-NN radius (pose distance)."""
+        index = PoseIndex(origin[EE_POS], origin[EE_QUAT], self.w)
+        k = min(self.k, len(index) - 1)
+        radii = index.knn(origin[EE_POS], origin[EE_QUAT], k + 1)[0][:, -1]  # +1: each point finds itself first
+        dist, idx = index.knn(ends[EE_POS], ends[EE_QUAT], k)
+        return float(np.mean(np.any(dist <= radii[idx] + 1e-12, axis=1)))
+
+    def classifier(self, ends: FeatureView, origin: FeatureView) -> float:
+        """Overlap coefficient E_R[min(1, p_O/p_R)] from leave-one-out k-NN class probabilities."""
+        r, o = self.embed(ends), self.embed(origin)
+        standardise = _Standardiser(np.vstack([r, o]))
+        pooled = standardise(np.vstack([r, o]))
+        k = min(2 * self.k, len(pooled) - 1)
+        _, idx = cKDTree(pooled).query(standardise(r), k=k + 1)
+        from_origin = (idx[:, 1:] >= len(r)).mean(axis=1)  # column 0 is the point itself
+        # Laplace smoothing keeps the ratio finite; n_R / n_O corrects for unequal set sizes
+        p = (from_origin * k + 0.5) / (k + 1.0)
+        ratio = p / (1.0 - p) * (len(r) / len(o))
+        return float(np.mean(np.minimum(1.0, ratio)))
+
+    def connected(self, ends: FeatureView, downstream: OptionRecord) -> float:
+        return float(np.mean(downstream.spec.holds("init", ends)))
+
+    # --- predictions ---------------------------------------------------------------------
+    def pair(self, upstream: OptionRecord, downstream: OptionRecord) -> PairPrediction:
+        ends = upstream.successful_ends()
+        p_up, s_down = upstream.own_success(), downstream.own_success()
+        estimates = {}
+        if len(ends) >= 2:
+            view, origin = ends.view(), downstream.origin.view()
+            comp = float(np.mean(self.competence(downstream).predict(self.embed(view))))
+            estimates["competence"] = Estimate("competence", min(1.0, comp / max(s_down, 1e-9)), p_up * comp)
+            for name, overlap in (
+                ("coverage", self.coverage(view, origin)),
+                ("classifier", self.classifier(view, origin)),
+                ("connected", self.connected(view, downstream)),
+            ):
+                estimates[name] = Estimate(name, overlap, p_up * overlap * s_down)
+        else:
+            estimates = {name: Estimate(name, 0.0, 0.0) for name in ESTIMATORS}
+        if len(ends) < self.min_samples:
+            verdict = "unknown"
+        else:
+            verdict = "composable" if estimates[self.estimator].overlap >= self.threshold else "not composable"
+        return PairPrediction(upstream.name, downstream.name, estimates, self.estimator, verdict, len(ends))
+
+    def sequence(self, records: Sequence[OptionRecord]) -> SequencePrediction:
+        """Predicted success of running ``records`` in order from the first one's origin set."""
+        first = records[0]
+        first_outcomes = first.result.extras["success"].astype(float)
+        ends = first.successful_ends().features
+        weights = np.ones(len(ends))
+        prefix = [first.own_success()]
+        for position, record in enumerate(records[1:], start=1):
+            if len(ends) == 0:
+                prefix.append(0.0)
+                continue
+            model = self.competence(record)
+            embedded = self.embed(first.layout.view(ends))
+            weights = weights * model.predict(embedded)
+            prefix.append(first.own_success() * float(weights.mean()))
+            if position < len(records) - 1 and model.success_tree is not None:
+                ends = model.forward(embedded)
+        rng = np.random.default_rng(self.seed)
+        n_first, n_ends = len(first_outcomes), len(weights)
+        boot = np.empty(self.bootstrap)
+        for b in range(self.bootstrap):
+            p_first = first_outcomes[rng.integers(n_first, size=n_first)].mean()
+            chain = weights[rng.integers(n_ends, size=n_ends)].mean() if n_ends else 0.0
+            boot[b] = p_first * chain
+        pairs = [self.pair(a, b) for a, b in zip(records, records[1:])]
+        low, high = np.quantile(boot, [0.025, 0.975])
+        return SequencePrediction(tuple(r.name for r in records), prefix[-1], float(low), float(high), pairs, prefix)

@@ -1,0 +1,64 @@
+"""Scene dimensions and thresholds shared by the scene, the predicates and the stagers.
+
+Pure numbers (no MuJoCo import), so the option predicates can be evaluated on
+recorded features without loading the simulator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# --- scene (metres, kilograms) ---------------------------------------------
+
+TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
+TABLE_OFFSET = (0.0, 0.0, 0.8)  # centre of the table top; z is the table top height
+TABLE_HALF_X = TABLE_FULL_SIZE[0] / 2
+TABLE_HALF_Y = TABLE_FULL_SIZE[1] / 2
+
+CUP_RADIUS = 0.03
+CUP_HALF_HEIGHT = 0.045  # the cup is 9 cm tall; cup_pos is its centre
+TARGET_RADIUS = 0.045
+TARGET_HALF_HEIGHT = 0.001
+
+#: cup context (paper V.A): -1 empty, 0 none, 1 full
+CONTEXTS = (-1, 0, 1)
+CUP_MASS = {-1: 0.10, 0: 0.15, 1: 0.30}
+#: tilt of the cup axis from vertical that counts as "tipped" (a full cup spills sooner)
+TIPPED_DEG = {-1: 60.0, 0: 60.0, 1: 45.0}
+
+#: where cup and target are placed, relative to the table centre
+PLACEMENT_X = (-0.12, 0.12)
+PLACEMENT_Y = (-0.20, 0.20)
+MIN_SEPARATION = 0.15
+
+#: paper: "the cup could not be more than 0.4 m away from the edges of the table"
+OFF_TABLE_MARGIN = 0.4
+
+CONTROL_FREQ = 20
+
+# --- gripper ---------------------------------------------------------------
+
+#: Robotiq 85 ``finger_joint`` angle when fully open / closed on nothing (measured)
+FINGER_OPEN_Q = -0.027
+FINGER_CLOSED_Q = 0.52
+
+#: top-down gripper orientation of the grip site at the robot's default pose (site x = world y,
+#: site y = world x, site z = world -z); used as the reference hemisphere for ee_quat
+EE_DOWN_MAT = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+EE_DOWN_QUAT = np.array([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0])  # (w, x, y, z)
+
+# --- option thresholds -----------------------------------------------------
+
+GRIPPER_OPEN = 0.85  # opening above this counts as open (a held cup leaves it near 0.5)
+GRASP_DZ = 0.0  # the grasp point is the cup centre (+ this along world z)
+NEAR_XY = 0.02  # reach TERM: ee within this horizontally of the cup axis
+NEAR_Z = 0.015  # ... and within this vertically of the grasp point
+EE_DOWN_DEG = 30.0  # reach TERM: gripper approach axis within this of straight down
+UPRIGHT_DEG = 15.0  # "upright": cup axis within this of vertical
+ON_TABLE_TOL = 0.015  # "on the table": cup bottom within this of the table top
+LIFT_HEIGHT = 0.10  # lifted: cup bottom at least this above the table top
+CARRY_XY = 0.03  # carry TERM: cup within this of the target horizontally
+PLACE_XY = 0.04  # place TERM: cup on the table within this of the target
+PLACE_MAINTAIN_XY = 0.10  # place may not drift further than this from the target
+GRASP_MAINTAIN_XY = 0.04
+GRASP_MAINTAIN_Z = 0.03

@@ -1,0 +1,267 @@
+"""The five pick-and-place options as predicates over Kinova3 features.
+
+Every predicate takes a :class:`~retread.skills.features.FeatureView` of one
+state ``(F,)`` or a batch ``(N, F)`` and returns a bool / bool array, so the
+env loop, the oracle and the planner evaluate the same definition. No MuJoCo
+here: these run on recorded features.
+
+The chain is *connected*: TERM of each option implies INIT of the next
+(``reach.term == grasp.init``, ``lift.term == carry.init``,
+``carry.term == place.init``; ``grasp.term`` is a subset of ``lift.init``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from retread.domains.kinova3.constants import (
+    CARRY_XY,
+    CUP_HALF_HEIGHT,
+    EE_DOWN_DEG,
+    GRASP_DZ,
+    GRASP_MAINTAIN_XY,
+    GRASP_MAINTAIN_Z,
+    GRIPPER_OPEN,
+    LIFT_HEIGHT,
+    NEAR_XY,
+    NEAR_Z,
+    ON_TABLE_TOL,
+    PLACE_MAINTAIN_XY,
+    PLACE_XY,
+    UPRIGHT_DEG,
+)
+from retread.skills.features import FeatureLayout, FeatureView
+from retread.skills.option import OptionSpec
+
+LAYOUT = FeatureLayout.of(
+    [
+        ("ee_pos", 3),
+        ("ee_quat", 4),  # (w, x, y, z) of the grip site
+        ("gripper", 1),  # opening: 1 open, 0 closed on nothing
+        ("cup_pos", 3),  # cup centre
+        ("cup_quat", 4),  # (w, x, y, z)
+        ("target_pos", 3),  # centre of the target marker (on the table top)
+        ("context", 1),  # -1 empty, 0 none, 1 full
+        ("grasped", 1),  # 1.0 if both finger pads touch the cup (robosuite's grasp check)
+        ("table_z", 1),  # table top height
+    ]
+)
+
+OPTION_NAMES = ("reach", "grasp", "lift", "carry", "place")
+
+#: the carry option's aim: cup bottom this far above the table (a little above LIFT_HEIGHT)
+CARRY_HEIGHT = LIFT_HEIGHT + 0.02
+
+_COS_UPRIGHT = np.cos(np.radians(UPRIGHT_DEG))
+_COS_EE_DOWN = np.cos(np.radians(EE_DOWN_DEG))
+
+
+# --- geometry on features ----------------------------------------------------
+
+
+def cup_axis_cos(f: FeatureView) -> np.ndarray:
+    """cos of the angle between the cup axis and world up: 1 - 2 (qx^2 + qy^2)."""
+    q = f["cup_quat"]
+    return 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2)
+
+
+def ee_down_cos(f: FeatureView) -> np.ndarray:
+    """cos of the angle between the gripper approach axis (grip site +z) and world down."""
+    q = f["ee_quat"]
+    return -(1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2))
+
+
+def cup_height(f: FeatureView) -> np.ndarray:
+    """Height of the cup bottom above the table top (assuming it is roughly upright)."""
+    return f["cup_pos"][..., 2] - CUP_HALF_HEIGHT - f["table_z"]
+
+
+def grasp_point(f: FeatureView) -> np.ndarray:
+    point = np.array(f["cup_pos"], dtype=np.float64, copy=True)
+    point[..., 2] += GRASP_DZ
+    return point
+
+
+def ee_to_grasp(f: FeatureView) -> tuple[np.ndarray, np.ndarray]:
+    """(horizontal distance of the ee from the cup axis, signed height above the grasp point)."""
+    d = f["ee_pos"] - grasp_point(f)
+    return np.linalg.norm(d[..., :2], axis=-1), d[..., 2]
+
+
+def cup_to_target_xy(f: FeatureView) -> np.ndarray:
+    return np.linalg.norm(f["cup_pos"][..., :2] - f["target_pos"][..., :2], axis=-1)
+
+
+def grasped(f: FeatureView) -> np.ndarray:
+    return np.asarray(f["grasped"] > 0.5)
+
+
+def gripper_open(f: FeatureView) -> np.ndarray:
+    return np.asarray(f["gripper"] > GRIPPER_OPEN)
+
+
+def cup_upright(f: FeatureView) -> np.ndarray:
+    return np.asarray(cup_axis_cos(f) >= _COS_UPRIGHT)
+
+
+def cup_on_table(f: FeatureView) -> np.ndarray:
+    return np.abs(cup_height(f)) <= ON_TABLE_TOL
+
+
+# --- the symbolic facts (planner abstraction) ----------------------------------
+
+
+def near(f: FeatureView) -> np.ndarray:
+    """Open gripper pointing down around the standing cup, at grasp height."""
+    h, dz = ee_to_grasp(f)
+    return (
+        (h <= NEAR_XY)
+        & (np.abs(dz) <= NEAR_Z)
+        & (ee_down_cos(f) >= _COS_EE_DOWN)
+        & gripper_open(f)
+        & ~grasped(f)
+        & cup_upright(f)
+        & cup_on_table(f)
+    )
+
+
+def holding(f: FeatureView) -> np.ndarray:
+    return grasped(f) & (cup_height(f) >= -ON_TABLE_TOL)
+
+
+def grasped_on_table(f: FeatureView) -> np.ndarray:
+    return holding(f) & cup_on_table(f) & cup_upright(f)
+
+
+def lifted(f: FeatureView) -> np.ndarray:
+    return grasped(f) & (cup_height(f) >= LIFT_HEIGHT)
+
+
+def above_target(f: FeatureView) -> np.ndarray:
+    return lifted(f) & (cup_to_target_xy(f) <= CARRY_XY)
+
+
+def placed(f: FeatureView) -> np.ndarray:
+    return ~grasped(f) & gripper_open(f) & cup_upright(f) & cup_on_table(f) & (cup_to_target_xy(f) <= PLACE_XY)
+
+
+# --- per-option conditions -----------------------------------------------------
+
+
+def reach_init(f):
+    return ~grasped(f) & gripper_open(f) & cup_upright(f) & cup_on_table(f)
+
+
+def grasp_maintain(f):
+    """Closing the gripper breaks ``near`` (gripper no longer open): stay around the cup instead."""
+    h, dz = ee_to_grasp(f)
+    return (
+        (h <= GRASP_MAINTAIN_XY)
+        & (np.abs(dz) <= GRASP_MAINTAIN_Z)
+        & cup_upright(f)
+        & (np.abs(cup_height(f)) <= GRASP_MAINTAIN_Z)
+    )
+
+
+def lift_maintain(f):
+    """Keep hold of the cup while it rises (it leaves the table, so no table condition)."""
+    return holding(f)
+
+
+def place_maintain(f):
+    """Descending and releasing break ``above_target`` (not lifted, not grasped): stay near the target."""
+    return cup_to_target_xy(f) <= PLACE_MAINTAIN_XY
+
+
+# --- shaping distances (paper eq. 2: reward = -tanh(dist)^2) ----------------
+
+
+def ee_to_grasp_distance(f):
+    return np.linalg.norm(f["ee_pos"] - grasp_point(f), axis=-1)
+
+
+def lift_distance(f):
+    return np.maximum(LIFT_HEIGHT - cup_height(f), 0.0)
+
+
+def carry_point(f) -> np.ndarray:
+    point = np.array(f["target_pos"], dtype=np.float64, copy=True)
+    point[..., 2] = f["table_z"] + CUP_HALF_HEIGHT + CARRY_HEIGHT
+    return point
+
+
+def carry_distance(f):
+    return np.linalg.norm(f["cup_pos"] - carry_point(f), axis=-1)
+
+
+def place_point(f) -> np.ndarray:
+    point = np.array(f["target_pos"], dtype=np.float64, copy=True)
+    point[..., 2] = f["table_z"] + CUP_HALF_HEIGHT
+    return point
+
+
+def place_distance(f):
+    return np.linalg.norm(f["cup_pos"] - place_point(f), axis=-1)
+
+
+SPECS: dict[str, OptionSpec] = {
+    "reach": OptionSpec(
+        name="reach",
+        params=("cup",),
+        init=reach_init,
+        term=near,
+        distance=ee_to_grasp_distance,
+        horizon=150,
+        description="move the open gripper, pointing down, around the standing cup at grasp height",
+    ),
+    "grasp": OptionSpec(
+        name="grasp",
+        params=("cup",),
+        init=near,
+        term=grasped_on_table,
+        distance=ee_to_grasp_distance,
+        horizon=100,
+        maintain=grasp_maintain,
+        description="close the gripper on the cup without moving it off the table",
+    ),
+    "lift": OptionSpec(
+        name="lift",
+        params=("cup",),
+        init=holding,
+        term=lifted,
+        distance=lift_distance,
+        horizon=100,
+        maintain=lift_maintain,
+        description=f"raise the held cup until its bottom is {LIFT_HEIGHT:.2f} m above the table",
+    ),
+    "carry": OptionSpec(
+        name="carry",
+        params=("cup", "target"),
+        init=lifted,
+        term=above_target,
+        distance=carry_distance,
+        horizon=200,
+        description=f"carry the lifted cup until it is within {CARRY_XY:.2f} m above the target",
+    ),
+    "place": OptionSpec(
+        name="place",
+        params=("cup", "target"),
+        init=above_target,
+        term=placed,
+        distance=place_distance,
+        horizon=150,
+        maintain=place_maintain,
+        description=f"set the cup down upright within {PLACE_XY:.2f} m of the target and let go",
+    ),
+}
+
+
+def facts(features) -> dict[str, bool]:
+    f = LAYOUT.view(np.asarray(features, dtype=np.float64))
+    return {
+        "near": bool(near(f)),
+        "holding": bool(holding(f)),
+        "lifted": bool(lifted(f)),
+        "above_target": bool(above_target(f)),
+        "placed": bool(placed(f)),
+    }

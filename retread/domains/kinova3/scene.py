@@ -1,0 +1,218 @@
+"""The robosuite scene: a table, a Kinova Gen3 arm, a green cup and a green target marker.
+
+Built the robosuite way (``TableArena`` + robot + ``CylinderObject`` in a
+``ManipulationTask``, placement through a robosuite placement sampler), paper
+section V.A. The env knows nothing about options; :mod:`.simulator` wraps it.
+
+It imports :mod:`._quiet` first, which silences robosuite's logger before
+robosuite is first imported.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+
+from retread.domains.kinova3 import _quiet  # noqa: F401  (before robosuite)
+from retread.domains.kinova3.constants import (
+    CONTEXTS,
+    CONTROL_FREQ,
+    CUP_HALF_HEIGHT,
+    CUP_MASS,
+    CUP_RADIUS,
+    MIN_SEPARATION,
+    PLACEMENT_X,
+    PLACEMENT_Y,
+    TABLE_FULL_SIZE,
+    TABLE_OFFSET,
+    TARGET_HALF_HEIGHT,
+    TARGET_RADIUS,
+)
+from robosuite.controllers import load_composite_controller_config
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.objects import CylinderObject
+from robosuite.models.tasks import ManipulationTask
+from robosuite.utils import RandomizationError
+from robosuite.utils.placement_samplers import UniformRandomSampler
+
+TABLE_FRICTION = (1.0, 5e-3, 1e-4)
+CUP_RGBA = (0.1, 0.75, 0.2, 1.0)
+TARGET_RGBA = (0.1, 0.9, 0.2, 0.5)
+
+
+def kinova3_osc_config() -> dict:
+    """Kinova3's default composite controller config with the arm part set to OSC_POSE."""
+    config = load_composite_controller_config(robot="Kinova3")
+    arm = config["body_parts"]["right"]
+    arm["type"] = "OSC_POSE"
+    arm["input_type"] = "delta"
+    arm.setdefault("gripper", {"type": "GRIP"})
+    return config
+
+
+class SeparatedUniformSampler(UniformRandomSampler):
+    """Uniform placement on the table with a minimum centre-to-centre distance between all objects."""
+
+    def __init__(self, *args, min_separation: float = MIN_SEPARATION, max_tries: int = 1000, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.min_separation = float(min_separation)
+        self.max_tries = int(max_tries)
+
+    def sample(self, fixtures=None, reference=None, on_top=True):
+        for _ in range(self.max_tries):
+            placed = super().sample(fixtures=fixtures, reference=reference, on_top=on_top)
+            xy = np.array([pos[:2] for pos, _, _ in placed.values()])
+            gaps = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1)
+            if np.all(gaps[np.triu_indices(len(xy), 1)] >= self.min_separation):
+                return placed
+        raise RandomizationError(f"could not place objects {self.min_separation} m apart")
+
+
+class Kinova3CupEnv(ManipulationEnv):
+    """Table + Kinova3 (Robotiq 85 gripper, OSC_POSE at 20 Hz) + green cup + green target marker.
+
+    ``context`` (-1 empty, 0 none, 1 full) is drawn per reset from :attr:`rng`
+    and sets the cup mass. Robosuite's observables are not created unless
+    ``observables=True``: the simulator reads MuJoCo data directly, which is
+    faster than running ~20 observables at every 2 ms substep.
+    """
+
+    def __init__(
+        self,
+        robots="Kinova3",
+        controller_configs=None,
+        initialization_noise="default",
+        observables: bool = False,
+        seed=None,
+        **kwargs,
+    ):
+        self.table_full_size = TABLE_FULL_SIZE
+        self.table_offset = np.array(TABLE_OFFSET, dtype=np.float64)
+        self.use_observables = observables
+        self.context = 0
+        self.cup = None
+        self.target = None
+        self.placement_initializer = None
+        defaults = dict(
+            env_configuration="default",
+            base_types="default",
+            gripper_types="default",
+            use_camera_obs=False,
+            has_renderer=False,
+            has_offscreen_renderer=False,
+            render_camera=None,
+            control_freq=CONTROL_FREQ,
+            lite_physics=True,
+            horizon=10**9,
+            ignore_done=True,  # episodes are OptionEnv's business, never robosuite's
+            hard_reset=False,  # ~2 ms resets instead of ~400 ms
+            camera_names="agentview",
+            renderer="mujoco",
+        )
+        defaults.update(kwargs)
+        super().__init__(
+            robots=robots,
+            controller_configs=controller_configs if controller_configs is not None else kinova3_osc_config(),
+            initialization_noise=initialization_noise,
+            seed=seed,
+            **defaults,
+        )
+
+    # --- model ---------------------------------------------------------------
+
+    def _load_model(self):
+        super()._load_model()
+        robot = self.robots[0]
+        robot.robot_model.set_base_xpos(robot.robot_model.base_xpos_offset["table"](self.table_full_size[0]))
+
+        arena = TableArena(
+            table_full_size=self.table_full_size, table_friction=TABLE_FRICTION, table_offset=self.table_offset
+        )
+        arena.set_origin([0, 0, 0])
+
+        self.cup = CylinderObject(
+            name="cup",
+            size=[CUP_RADIUS, CUP_HALF_HEIGHT],
+            rgba=list(CUP_RGBA),
+            friction=[1.5, 0.01, 0.001],
+            density=CUP_MASS[0] / (np.pi * CUP_RADIUS**2 * 2 * CUP_HALF_HEIGHT),
+        )
+        self.target = CylinderObject(
+            name="target",
+            size=[TARGET_RADIUS, TARGET_HALF_HEIGHT],
+            rgba=list(TARGET_RGBA),
+            obj_type="visual",
+            joints=None,
+        )
+        self.placement_initializer = SeparatedUniformSampler(
+            name="CupTargetSampler",
+            mujoco_objects=[self.cup, self.target],
+            x_range=PLACEMENT_X,
+            y_range=PLACEMENT_Y,
+            rotation=(-np.pi, np.pi),
+            ensure_object_boundary_in_range=False,
+            ensure_valid_placement=True,
+            reference_pos=self.table_offset,
+            z_offset=0.0,
+            rng=self.rng,
+        )
+        self.model = ManipulationTask(
+            mujoco_arena=arena,
+            mujoco_robots=[r.robot_model for r in self.robots],
+            mujoco_objects=[self.cup, self.target],
+        )
+
+    def _setup_references(self):
+        super()._setup_references()
+        self.cup_body_id = self.sim.model.body_name2id(self.cup.root_body)
+        self.target_body_id = self.sim.model.body_name2id(self.target.root_body)
+        self.cup_qpos_addr = self.sim.model.get_joint_qpos_addr(self.cup.joints[0])
+        self.cup_qvel_addr = self.sim.model.get_joint_qvel_addr(self.cup.joints[0])
+        self.table_top_id = self.sim.model.site_name2id("table_top")
+
+    def _setup_observables(self):
+        observables = super()._setup_observables() if self.use_observables else OrderedDict()
+        return observables
+
+    # --- reset ---------------------------------------------------------------
+
+    def set_context(self, context: int) -> None:
+        """Cup context (-1 empty, 0 none, 1 full); a full cup is heavier."""
+        context = int(context)
+        if context not in CUP_MASS:
+            raise ValueError(f"cup context must be one of {CONTEXTS}, got {context}")
+        self.context = context
+        model = self.sim.model
+        scale = CUP_MASS[context] / model.body_mass[self.cup_body_id]
+        model.body_mass[self.cup_body_id] *= scale
+        model.body_inertia[self.cup_body_id] *= scale
+
+    def set_target(self, pos) -> None:
+        self.sim.model.body_pos[self.target_body_id] = np.asarray(pos, dtype=np.float64)
+
+    def _reset_internal(self):
+        super()._reset_internal()
+        if self.deterministic_reset:
+            return
+        self.placement_initializer.rng = self.rng
+        placements = self.placement_initializer.sample()
+        cup_pos, cup_quat, _ = placements[self.cup.name]
+        self.sim.data.set_joint_qpos(self.cup.joints[0], np.concatenate([np.array(cup_pos), np.array(cup_quat)]))
+        target_pos, _, _ = placements[self.target.name]
+        target = np.array(target_pos, dtype=np.float64)
+        target[2] = self.table_offset[2] + TARGET_HALF_HEIGHT
+        self.set_target(target)
+        self.set_context(CONTEXTS[int(self.rng.integers(len(CONTEXTS)))])
+
+    # --- robosuite task hooks ------------------------------------------------
+
+    def reward(self, action=None):
+        return 0.0  # rewards come from the option's task, not from robosuite
+
+    def _check_success(self):
+        return False
+
+    def visualize(self, vis_settings):
+        pass  # no renderer: skip robosuite's site recolouring

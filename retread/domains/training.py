@@ -1,0 +1,71 @@
+"""Wire a domain's option envs into the generic trainer, and publish to the zoo."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+
+from retread.domains.base import BroadInit, Domain, OptionTask, OwnOrigin, StartDistribution
+from retread.skills.config import TrainConfig, resolve
+from retread.skills.training import TrainingJob, TrainResult, train
+from retread.skills.zoo import ZooEntry, publish
+
+
+def option_job(
+    domain: Domain,
+    option: str,
+    *,
+    start: StartDistribution | None = None,
+    task: OptionTask | None = None,
+    warm_start: Path | None = None,
+) -> TrainingJob:
+    """A training job whose episodes start from ``start`` (default: the option's own origin stager).
+
+    Convergence and the result set are measured from the same start distribution
+    the option is trained from; the probe env samples INIT broadly.
+    """
+    start = start or OwnOrigin()
+
+    def make_env(purpose: str):
+        return domain.make_env(option, start=BroadInit() if purpose == "probe" else start, task=task)
+
+    return TrainingJob(option, domain.name, domain.layout, make_env, warm_start)
+
+
+def option_config(domain: Domain, option: str, **overrides) -> TrainConfig:
+    return resolve(domain.config_path, option, **overrides)
+
+
+def default_run_dir(domain: Domain, name: str, seed: int) -> Path:
+    return Path("runs") / domain.name / f"{name}-seed{seed}"
+
+
+def command_line() -> str:
+    return " ".join(shlex.quote(a) for a in ["retread", *sys.argv[1:]]) if sys.argv else "retread"
+
+
+def train_independent(
+    domain: Domain,
+    option: str,
+    *,
+    steps: int | None = None,
+    seed: int | None = None,
+    resume: bool = False,
+    run_dir: Path | None = None,
+    publish_to_zoo: bool = True,
+    progress: bool = True,
+    log=print,
+) -> tuple[TrainResult, ZooEntry | None]:
+    """Train ``option`` from its own origin stager (the paper's independent training)."""
+    config = option_config(domain, option, total_steps=steps, seed=seed)
+    run_dir = run_dir or default_run_dir(domain, option, config.seed)
+    result = train(option_job(domain, option), config, run_dir, resume=resume, progress=progress, log=log)
+    entry = None
+    if publish_to_zoo:
+        entry = publish(
+            run_dir,
+            domain.zoo_dir / option,
+            {"name": option, "kind": "independent", "command": f"retread train {option} --domain {domain.name} --seed {config.seed} --steps {config.total_steps}"},
+        )
+    return result, entry

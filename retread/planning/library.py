@@ -1,0 +1,73 @@
+"""The skill library a plan draws on: zoo entries of a domain, as records and policies."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+from retread.composability.sets import OptionRecord
+from retread.domains import get_domain
+from retread.domains.base import Domain
+from retread.errors import RetreadError
+from retread.skills.option import Option, SB3Policy
+from retread.skills.zoo import ZooEntry, list_entries, read_entry
+
+
+@dataclass
+class Library:
+    domain: Domain
+
+    @classmethod
+    def of(cls, domain: str | Domain) -> "Library":
+        return cls(get_domain(domain) if isinstance(domain, str) else domain)
+
+    @property
+    def root(self) -> Path:
+        return self.domain.zoo_dir
+
+    def entry_path(self, option: str, variant: str | None = None) -> Path:
+        return self.root / option if variant is None else self.root / "adapted" / variant
+
+    def has(self, option: str, variant: str | None = None) -> bool:
+        return (self.entry_path(option, variant) / "manifest.json").exists()
+
+    def entry(self, option: str, variant: str | None = None) -> ZooEntry:
+        if option not in self.domain.option_names:
+            raise RetreadError(
+                f"the plan needs option {option!r}, which domain {self.domain.name!r} does not define; "
+                f"it defines {', '.join(self.domain.option_names)}"
+            )
+        path = self.entry_path(option, variant)
+        if not (path / "manifest.json").exists():
+            what = f"option {option!r}" if variant is None else f"adapted option {variant!r}"
+            raise RetreadError(
+                f"no trained {what} in {self.root}; train it with `retread train {option} --domain {self.domain.name}`"
+            )
+        return read_entry(path)
+
+    def record(self, option: str, variant: str | None = None) -> OptionRecord:
+        entry = self.entry(option, variant)
+        return OptionRecord(
+            option,
+            self.domain.spec(option),
+            entry.sample_set("origin"),
+            entry.sample_set("result"),
+            entry.sample_set("episodes"),
+        )
+
+    def option(self, option: str, variant: str | None = None) -> Option:
+        entry = self.entry(option, variant)
+        model = entry.model(observation_space=self._spaces[0], action_space=self._spaces[1])
+        return Option(self.domain.spec(option), SB3Policy(model), model.observation_space, model.action_space, entry.manifest)
+
+    @cached_property
+    def _spaces(self):
+        sim = self.domain.make_simulator()
+        try:
+            return sim.observation_space, sim.action_space
+        finally:
+            sim.close()
+
+    def entries(self) -> list[ZooEntry]:
+        return list_entries(self.root)

@@ -1,0 +1,68 @@
+"""Predict-only mode: plan a task and predict its success from the shipped sets.
+
+Constructs no simulator and executes nothing: the plan comes from GTPyhop, the
+numbers from the composability oracle over the zoo's origin/result/episode sets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from retread.composability.oracle import Oracle, PairPrediction, SequencePrediction
+from retread.planning import htn
+from retread.planning.library import Library
+
+DEFAULT_DOMAIN = "kinematic"
+
+
+@dataclass
+class TaskPrediction:
+    task: str
+    domain: str
+    plan: list[htn.PlanStep]
+    sequence: SequencePrediction
+    variants: dict[str, str | None]
+
+    @property
+    def pairs(self) -> list[PairPrediction]:
+        return self.sequence.pairs
+
+    def to_dict(self) -> dict:
+        return {
+            "task": self.task,
+            "domain": self.domain,
+            "plan": [str(s) for s in self.plan],
+            "variants": self.variants,
+            **self.sequence.to_dict(),
+        }
+
+
+def initial_facts(task: str) -> dict[str, bool]:
+    """The symbolic state a task starts from: nothing achieved yet."""
+    return {fact: False for fact in htn.task_facts(task)}
+
+
+def make_oracle(library: Library, *, estimator: str = "competence", threshold: float = 0.8, seed: int = 0) -> Oracle:
+    return Oracle(library.domain.oracle_embedding, estimator=estimator, threshold=threshold, seed=seed)
+
+
+def predict(
+    task: str,
+    domain: str = DEFAULT_DOMAIN,
+    *,
+    estimator: str = "competence",
+    threshold: float = 0.8,
+    seed: int = 0,
+    variants: dict[str, str | None] | None = None,
+) -> TaskPrediction:
+    """Plan ``task`` and predict every pair and the whole sequence, without executing anything.
+
+    ``variants`` maps an option name to an adapted zoo entry to use instead of
+    the independent one.
+    """
+    plan = htn.plan(task, initial_facts(task))
+    library = Library.of(domain)
+    variants = {step.option: (variants or {}).get(step.option) for step in plan}
+    records = [library.record(step.option, variants[step.option]) for step in plan]
+    oracle = make_oracle(library, estimator=estimator, threshold=threshold, seed=seed)
+    return TaskPrediction(task, library.domain.name, plan, oracle.sequence(records), variants)

@@ -1,0 +1,55 @@
+"""Stable-Baselines3 checkpoints: atomic saves, loads that check file and spaces."""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+from retread.errors import RetreadError, did_you_mean
+from retread.skills.io import atomic_path
+
+
+ALGORITHM_NAMES = ("SAC", "TD3", "PPO")
+
+
+def algorithm(name: str):
+    """The SB3 algorithm class called ``name`` (imported lazily: SB3 pulls in torch)."""
+    if name not in ALGORITHM_NAMES:
+        raise did_you_mean("algorithm", name, ALGORITHM_NAMES)
+    import stable_baselines3
+
+    return getattr(stable_baselines3, name)
+
+
+def save_model(model, path: str | Path) -> Path:
+    """Save an SB3 model (no replay buffer) atomically."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        # SB3 appends ".zip" to names without it; our temp name ends in .tmp
+        model.save(tmp.with_suffix(".zip"))
+        tmp.with_suffix(".zip").replace(tmp)
+    return path
+
+
+def load_model(path: str | Path, algo: str = "SAC", env=None, *, observation_space=None, action_space=None, regenerate: str = ""):
+    """Load a checkpoint; a corrupt file or spaces that differ from the env's are clear errors."""
+    path = Path(path)
+    fix = f"; regenerate it with `{regenerate}`" if regenerate else ""
+    algo_cls = algorithm(algo)
+    if not path.exists():
+        raise RetreadError(f"checkpoint {path} does not exist{fix}")
+    try:
+        model = algo_cls.load(path, env=None, device="cpu")
+    except (zipfile.BadZipFile, EOFError, KeyError, ValueError, RuntimeError) as exc:
+        raise RetreadError(f"checkpoint {path} is corrupt or not a {algo} model ({exc.__class__.__name__}){fix}") from None
+    expected_obs = env.observation_space if env is not None else observation_space
+    expected_act = env.action_space if env is not None else action_space
+    for what, saved, expected in (("observation", model.observation_space, expected_obs), ("action", model.action_space, expected_act)):
+        if expected is not None and saved != expected:
+            raise RetreadError(
+                f"checkpoint {path} was trained with {what} space {saved}, but the env has {expected}: "
+                f"it belongs to another domain or version{fix}"
+            )
+    if env is not None:
+        model.set_env(env)
+    return model

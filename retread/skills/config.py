@@ -1,0 +1,73 @@
+"""Hyperparameters: one YAML per domain, keyed by option, with a ``default:`` block.
+
+rl-baselines3-zoo style. ``resolve`` merges ``default`` with the option's block
+(option keys win, nested dicts merged) and validates the keys, so a typo is an
+error rather than a silently ignored setting. The resolved dict is saved next
+to every checkpoint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import yaml
+
+from retread.errors import RetreadError, did_you_mean
+
+
+@dataclass
+class TrainConfig:
+    algo: str = "SAC"
+    total_steps: int = 200_000
+    seed: int = 0
+    eval_every: int = 5_000  # env steps between convergence checks
+    eval_episodes: int = 50
+    confirm_episodes: int = 200  # a passing check is confirmed on this many episodes
+    success_threshold: float = 0.95
+    checkpoint_every: int = 10_000
+    result_episodes: int = 1_000  # rollouts of the converged policy that form the result set
+    probe_episodes: int = 1_000  # rollouts from the broad INIT sampler, for the competence model
+    torch_threads: int = 1
+    algo_kwargs: dict = field(default_factory=dict)
+    policy_kwargs: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "config") -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        for key in data:
+            if key not in known:
+                raise RetreadError(f"{source}: {did_you_mean('setting', key, known)}")
+        return cls(**data)
+
+
+def _merge(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def load_yaml(path: Path) -> dict:
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except FileNotFoundError:
+        raise RetreadError(f"hyperparameter file {path} does not exist") from None
+    except yaml.YAMLError as exc:
+        where = getattr(exc, "problem_mark", None)
+        line = f" at line {where.line + 1}" if where else ""
+        raise RetreadError(f"hyperparameter file {path} is not valid YAML{line}: fix it or restore it from git") from None
+    if not isinstance(data, dict):
+        raise RetreadError(f"hyperparameter file {path} must map option names to settings")
+    return data
+
+
+def resolve(path: Path, option: str, **overrides) -> TrainConfig:
+    data = load_yaml(path)
+    block = data.get(option) or {}
+    merged = _merge(data.get("default") or {}, block)
+    merged = _merge(merged, {k: v for k, v in overrides.items() if v is not None})
+    return TrainConfig.from_dict(merged, source=f"{path} [{option}]")

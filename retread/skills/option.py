@@ -1,0 +1,90 @@
+"""The option (skill) type: policy + INIT + TERM + maintenance + reward + horizon.
+
+An :class:`OptionSpec` is what a domain declares: the conditions and reward of
+``reach(cup)`` or ``carry(cup, target)``, written once as predicates over a
+:class:`~retread.skills.features.FeatureView` so that training, the oracle, the
+planner's state abstraction and the executor all use the same definition.
+An :class:`Option` binds a spec to a trained policy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Protocol, runtime_checkable
+
+import numpy as np
+
+from retread.skills.features import FeatureView
+
+Predicate = Callable[[FeatureView], "np.ndarray | bool"]
+Shaping = Callable[[FeatureView], "np.ndarray | float"]
+
+TERM_BONUS = 1000.0  # paper eq. 1: reward when TERM holds
+
+
+@dataclass(frozen=True)
+class OptionSpec:
+    """A parameterised goal skill.
+
+    ``shaping`` returns the distance that the paper's reward ``-tanh(dist)^2``
+    is computed from; the env adds :data:`TERM_BONUS` when ``term`` holds.
+    ``maintain`` defaults to ``init`` (the paper's goal skills).
+    """
+
+    name: str
+    params: tuple[str, ...]
+    init: Predicate
+    term: Predicate
+    distance: Shaping
+    horizon: int
+    maintain: Predicate | None = None
+    description: str = ""
+
+    def holds(self, condition: str, features: FeatureView) -> np.ndarray:
+        predicate = {"init": self.init, "term": self.term, "maintain": self.maintain or self.init}[condition]
+        return np.asarray(predicate(features), dtype=bool)
+
+    @property
+    def signature(self) -> str:
+        return f"{self.name}({', '.join(self.params)})"
+
+
+@runtime_checkable
+class Policy(Protocol):
+    def __call__(self, observation: np.ndarray) -> np.ndarray: ...
+
+
+class CallablePolicy:
+    """Any function obs -> action used as a policy."""
+
+    def __init__(self, fn: Callable[[np.ndarray], np.ndarray]):
+        self.fn = fn
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        return np.asarray(self.fn(observation), dtype=np.float32)
+
+
+class SB3Policy:
+    """A Stable-Baselines3 model used deterministically."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        action, _ = self.model.predict(observation, deterministic=True)
+        return action
+
+
+@dataclass
+class Option:
+    """A spec bound to a trained policy, with where its checkpoint came from."""
+
+    spec: OptionSpec
+    policy: Policy
+    observation_space: object = None
+    action_space: object = None
+    source: dict = field(default_factory=dict)  # manifest of the checkpoint, if any
+
+    @property
+    def name(self) -> str:
+        return self.spec.name

@@ -1,0 +1,129 @@
+"""The zoo: trained options shipped with their sets and a manifest of how they were made.
+
+An entry is a folder ``zoo/<domain>/<option>/`` (independent options) or
+``zoo/<domain>/adapted/<name>/`` (adapted ones) holding ``model.zip``,
+``origin.npz``, ``result.npz``, ``episodes.npz``, ``config.yml`` and
+``manifest.json`` (command, seed, steps, samples to convergence, success with
+interval, library versions, SHA-256 of every file). Loading verifies the hashes.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+from retread.errors import RetreadError
+from retread.skills.io import atomic_path, sha256_file, write_json_atomic
+from retread.skills.samples import SampleSet
+
+ARTIFACTS = ("model.zip", "origin.npz", "result.npz", "episodes.npz", "config.yml")
+VERSIONED = ("retread", "robosuite", "mujoco", "stable-baselines3", "torch", "gymnasium", "numpy", "gtpyhop")
+
+
+def library_versions() -> dict[str, str | None]:
+    versions = {"python": platform.python_version()}
+    for name in VERSIONED:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+@dataclass
+class ZooEntry:
+    path: Path
+    manifest: dict
+
+    @property
+    def name(self) -> str:
+        return self.manifest["name"]
+
+    @property
+    def option(self) -> str:
+        return self.manifest["option"]
+
+    @property
+    def regenerate(self) -> str:
+        return self.manifest.get("command", "retread train")
+
+    def verify(self) -> None:
+        for name, digest in self.manifest["files"].items():
+            file = self.path / name
+            if not file.exists():
+                raise RetreadError(f"zoo entry {self.path} is missing {name}; regenerate it with `{self.regenerate}`")
+            if sha256_file(file) != digest:
+                raise RetreadError(
+                    f"{file} does not match the SHA-256 in {self.path / 'manifest.json'} (corrupt or edited); "
+                    f"restore it with `git checkout -- {file}` or regenerate it with `{self.regenerate}`"
+                )
+
+    def sample_set(self, kind: str) -> SampleSet:
+        return SampleSet.load(self.path / f"{kind}.npz", kind="episodes" if kind == "episodes" else kind, regenerate=self.regenerate)
+
+    def model(self, *, observation_space=None, action_space=None, env=None):
+        from retread.skills.checkpoint import load_model
+
+        return load_model(
+            self.path / "model.zip",
+            self.manifest.get("algo", "SAC"),
+            env=env,
+            observation_space=observation_space,
+            action_space=action_space,
+            regenerate=self.regenerate,
+        )
+
+
+def read_entry(path: Path, verify: bool = True) -> ZooEntry:
+    manifest_path = Path(path) / "manifest.json"
+    if not manifest_path.exists():
+        raise RetreadError(f"{path} has no manifest.json: it is not a zoo entry")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise RetreadError(f"{manifest_path} is corrupt ({exc}); restore it with `git checkout -- {manifest_path}`") from None
+    entry = ZooEntry(Path(path), manifest)
+    if verify:
+        entry.verify()
+    return entry
+
+
+def list_entries(root: Path) -> list[ZooEntry]:
+    root = Path(root)
+    if not root.exists():
+        return []
+    return [read_entry(p.parent, verify=False) for p in sorted(root.rglob("manifest.json"))]
+
+
+def publish(run_dir: Path, dest: Path, manifest: dict) -> ZooEntry:
+    """Copy a finished run's artifacts into ``dest`` (no replay buffer) and write its manifest."""
+    run_dir, dest = Path(run_dir), Path(dest)
+    report = json.loads((run_dir / "report.json").read_text())
+    dest.mkdir(parents=True, exist_ok=True)
+    files = {}
+    for name in ARTIFACTS:
+        with atomic_path(dest / name) as tmp:
+            shutil.copyfile(run_dir / name, tmp)
+        files[name] = sha256_file(dest / name)
+    full = {
+        "option": report["option"],
+        "domain": report["domain"],
+        "algo": report["config"]["algo"],
+        "seed": report["config"]["seed"],
+        "steps": report["steps"],
+        "samples_to_convergence": report["samples_to_convergence"],
+        "converged": report["converged"],
+        "success_own_origin": report["success"],
+        "curve": report["curve"],
+        "wall_time_s": report["wall_time_s"],
+        "versions": library_versions(),
+        **manifest,
+        "files": files,
+    }
+    full.setdefault("name", full["option"])
+    write_json_atomic(dest / "manifest.json", full)
+    return ZooEntry(dest, full)

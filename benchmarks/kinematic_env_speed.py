@@ -101,7 +101,8 @@ def bench_parts(domain, option, n, rng):
     t = time.perf_counter()
     for a in actions:
         _, _, te, tr, _ = env.step(a)
-        if te or tr:  # keep stepping the same episode: no reset cost here
+        if te or tr:  # restart from the same state: no reset cost here
+            sim.set_state(start)
             env._t = 0
     whole = 1e6 * (time.perf_counter() - t) / n
     print(f"    {'sum of parts':<34} {total:6.2f} us;  whole OptionEnv.step {whole:.2f} us")

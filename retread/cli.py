@@ -134,7 +134,7 @@ def evaluate_option_cmd(
     seed: int = typer.Option(12345),
 ):
     """Success rate of a zoo option from its own origin sampler, with a 95% interval."""
-    from retread.planning.library import Library
+    from retread.adaptation.library import Library
     from retread.skills.rollout import rollout
     from retread.stats import rate_with_interval
 

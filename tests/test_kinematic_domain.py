@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from retread.domains import get_domain
+from retread.domains import env_id, get_domain
 from retread.domains.base import StatePool
 from retread.domains.kinematic import (
-    ENV_IDS,
     LAYOUT,
     OBS,
     KinematicDomain,
@@ -133,7 +132,7 @@ def test_registry_and_errors(domain):
 
 @pytest.mark.parametrize("option", OPTIONS)
 def test_check_env(option):
-    env = gym.make(ENV_IDS[option])
+    env = gym.make(env_id("kinematic", option))
     check_env(env.unwrapped, skip_render_check=True)
     obs, _ = env.reset(seed=1)  # through gym.make's wrappers as well
     for _ in range(10):

@@ -152,17 +152,25 @@ class Oracle:
         self.w = rotation_weight
         self.bootstrap = bootstrap
         self.seed = seed
-        self._competence: dict[int, CompetenceModel] = {}
+        self._competence: list[tuple[OptionRecord, CompetenceModel]] = []
 
     def competence(self, record: OptionRecord) -> CompetenceModel:
-        key = id(record)
-        if key not in self._competence:
-            self._competence[key] = CompetenceModel(record, self.embed)
-        return self._competence[key]
+        """The record's competence model, fitted once per record this oracle sees."""
+        for known, model in self._competence:
+            if known is record:
+                return model
+        model = CompetenceModel(record, self.embed)
+        self._competence.append((record, model))
+        return model
 
     # --- the four estimators -------------------------------------------------------
     def coverage(self, ends: FeatureView, origin: FeatureView) -> float:
-        """Fraction of ends within some origin sample's own k-NN radius (pose distance)."""
+        """Fraction of ends within the own k-NN radius of one of their k nearest origin samples.
+
+        Checking only the k nearest origin samples (not every ball) keeps this
+        O(N log N); an end beyond its k nearest samples' radii counts as outside
+        even if a sparse, far sample's wide ball would reach it.
+        """
         index = PoseIndex(origin[EE_POS], origin[EE_QUAT], self.w)
         k = min(self.k, len(index) - 1)
         radii = index.knn(origin[EE_POS], origin[EE_QUAT], k + 1)[0][:, -1]  # +1: each point finds itself first

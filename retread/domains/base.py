@@ -11,6 +11,7 @@ by one piece of code.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -82,7 +83,7 @@ class OwnOrigin(StartDistribution):
     """The option's own origin stager: how it was trained independently."""
 
     def stage(self, env, rng):
-        env.domain.origin_stager(env.spec.name)(env.sim, rng)
+        env.domain.origin_stager(env.option_spec.name)(env.sim, rng)
 
     def describe(self):
         return "own-origin"
@@ -92,7 +93,7 @@ class BroadInit(StartDistribution):
     """A wide sampler over INIT, used to probe where a policy is competent."""
 
     def stage(self, env, rng):
-        env.domain.probe_stager(env.spec.name)(env.sim, rng)
+        env.domain.probe_stager(env.option_spec.name)(env.sim, rng)
 
     def describe(self):
         return "broad-init"
@@ -151,7 +152,7 @@ class OptionTask:
         self.spec = spec
 
     def distance(self, features) -> float:
-        return float(self.spec.distance(features))
+        return float(self.spec.shaping_scale * self.spec.distance(features))
 
     def success(self, features) -> bool:
         return bool(self.spec.term(features))
@@ -193,11 +194,11 @@ class OptionEnv(gym.Env):
         horizon: int | None = None,
     ):
         self.domain = domain
-        self.spec = domain.spec(option)
+        self.option_spec = domain.spec(option)  # not `spec`: Gymnasium owns that name
         self.sim = sim if sim is not None else domain.make_simulator()
         self.start = start or OwnOrigin()
-        self.task = task or OptionTask(self.spec)
-        self.horizon = horizon or self.spec.horizon
+        self.task = task or OptionTask(self.option_spec)
+        self.horizon = horizon or self.option_spec.horizon
         self.observation_space = self.sim.observation_space
         self.action_space = self.sim.action_space
         self._layout = self.sim.layout
@@ -215,18 +216,18 @@ class OptionEnv(gym.Env):
                 self.sim.new_scene(self._rng)
             start.stage(self, self._rng)
             features = self.sim.features()
-            if self.spec.holds("init", self._layout.view(features)) and not self.sim.violations():
+            if self.option_spec.holds("init", self._layout.view(features)) and not self.sim.violations():
                 break
             if not start.fresh_scene:
                 break  # continuing: the caller (executor) decides what a failed INIT means
         else:
             raise RuntimeError(
-                f"{start.describe()} did not produce a state satisfying INIT of {self.spec.signature} "
+                f"{start.describe()} did not produce a state satisfying INIT of {self.option_spec.signature} "
                 f"in {self.max_stage_tries} tries"
             )
         self._t = 0
         self.episode_start = EpisodeStart(features, self.sim.get_state())
-        return self.sim.observation(), {"features": features, "init_holds": bool(self.spec.holds("init", self._layout.view(features)))}
+        return self.sim.observation(), {"features": features, "init_holds": bool(self.option_spec.holds("init", self._layout.view(features)))}
 
     def step(self, action):
         self.sim.step(np.asarray(action, dtype=np.float64))
@@ -238,10 +239,15 @@ class OptionEnv(gym.Env):
         violation = None
         if violated:
             violation = violated[0]
-        elif not success and not self.spec.holds("maintain", view):
+        elif not success and not self.option_spec.holds("maintain", view):
             violation = "maintenance"
         success = success and violation is None
-        reward = -self.task.scale * np.tanh(self.task.distance(view)) ** 2 + (TERM_BONUS if success else 0.0)
+        if violation is not None:
+            # As bad as the worst shaping for a whole horizon: ending an episode by
+            # breaking a constraint must never pay better than carrying on.
+            reward = -self.task.scale * self.horizon
+        else:
+            reward = -self.task.scale * math.tanh(self.task.distance(view)) ** 2 + (TERM_BONUS if success else 0.0)
         terminated = success or violation is not None
         truncated = not terminated and self._t >= self.horizon
         info = {"is_success": success, "violation": violation, "features": features}
@@ -296,6 +302,16 @@ class Domain(ABC):
         the absolute placement of a scene does not count as a difference.
         """
         return np.atleast_2d(features.array)
+
+    def start_pose(self, option: str, features) -> tuple[np.ndarray, np.ndarray]:
+        """The pose (position, wxyz quaternion) by which a start of ``option`` is judged.
+
+        Default: the absolute end-effector pose, as in the paper. A domain with
+        randomised object placement overrides it with the pose in the frame that
+        matters to ``option`` (e.g. the gripper relative to the cup), so a pose
+        taken from one scene means the same in another.
+        """
+        return features["ee_pos"], features["ee_quat"]
 
     @property
     def zoo_dir(self) -> Path:

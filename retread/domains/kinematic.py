@@ -56,7 +56,7 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from retread.domains.base import Domain, OptionEnv, Simulator, Stager
+from retread.domains.base import Domain, Simulator, Stager
 from retread.errors import choose
 from retread.skills.features import FeatureLayout, FeatureView
 from retread.skills.option import OptionSpec
@@ -130,6 +130,7 @@ GRASPED = LAYOUT.slice("grasped").start
 CUP_TARGET_YAW = LAYOUT.slice("cup_target_yaw").start
 EE_CUP_YAW = LAYOUT.slice("ee_cup_yaw").start
 TIPPED = LAYOUT.slice("tipped").start
+CONTEXT = LAYOUT.slice("context").start
 
 OBS_NAMES = (
     "ee_x", "ee_y", "ee_z", "sin_psi", "cos_psi", "gripper",
@@ -196,14 +197,14 @@ class KinematicSimulator(Simulator):
     # -- scene and staging helpers (used by the stagers) --
 
     def new_scene(self, rng: np.random.Generator) -> None:
-        cx, cy = rng.uniform(-CUP_SCENE_HALF, CUP_SCENE_HALF, 2).tolist()
-        while True:
-            tx, ty = rng.uniform(-TARGET_HALF, TARGET_HALF, 2).tolist()
-            if math.hypot(tx - cx, ty - cy) >= MIN_CUP_TARGET:
-                break
-        psic, psit = rng.uniform(-PI, PI, 2).tolist()
+        u = rng.random(8).tolist()  # one draw: resets are frequent
+        cx, cy = CUP_SCENE_HALF * (2.0 * u[0] - 1.0), CUP_SCENE_HALF * (2.0 * u[1] - 1.0)
+        tx, ty = TARGET_HALF * (2.0 * u[2] - 1.0), TARGET_HALF * (2.0 * u[3] - 1.0)
+        while math.hypot(tx - cx, ty - cy) < MIN_CUP_TARGET:  # target at least 0.15 from the cup
+            tx, ty = (TARGET_HALF * (2.0 * v - 1.0) for v in rng.random(2).tolist())
+        psic, psit = PI * (2.0 * u[4] - 1.0), PI * (2.0 * u[5] - 1.0)
         self.tx, self.ty, self.psit = tx, ty, psit
-        self.context = float(rng.integers(-1, 2))
+        self.context = float(min(int(3.0 * u[6]), 2) - 1)  # -1 empty, 0 none, 1 full
         self.set_cup_on_table(cx, cy, psic)
         self.set_gripper(*DEFAULT_GRIPPER, 0.0, 1.0)
 
@@ -389,6 +390,12 @@ class KinematicSimulator(Simulator):
 # --- predicates over feature columns ----------------------------------------
 
 
+def _yaw_quat(angle: np.ndarray) -> np.ndarray:
+    """wxyz quaternions of rotations by ``angle`` about z."""
+    half = 0.5 * np.asarray(angle, dtype=np.float64)
+    return np.column_stack([np.cos(half), np.zeros_like(half), np.zeros_like(half), np.sin(half)])
+
+
 def _cols(f):
     """Feature columns: Python floats for one vector, numpy arrays (column views) for a batch."""
     a = f.array if isinstance(f, FeatureView) else np.asarray(f, dtype=np.float64)
@@ -508,25 +515,28 @@ def place_distance(f):
     return (dx * dx + dy * dy + dz * dz) ** 0.5 + v[CUP_TARGET_YAW] / PI
 
 
+# metres -> the range where tanh has slope: 0.1 m of error costs tanh(0.5)^2 = 0.21 per step
+SHAPING_SCALE = 5.0
+
 SPECS = {
     "reach": OptionSpec(
-        "reach", ("cup",), init=reach_init, term=near, distance=reach_distance, horizon=60,
+        "reach", ("cup",), init=reach_init, term=near, distance=reach_distance, horizon=60, shaping_scale=SHAPING_SCALE,
         description="move the open gripper to the grasp point of the upright cup (yaw ignored)",
     ),
     "grasp": OptionSpec(
-        "grasp", ("cup",), init=near, term=grasp_term, distance=grasp_distance, horizon=30,
+        "grasp", ("cup",), init=near, term=grasp_term, distance=grasp_distance, horizon=30, shaping_scale=SHAPING_SCALE,
         maintain=grasp_maintain, description="close the fingers on the cup (yaw must match the handle)",
     ),
     "lift": OptionSpec(
-        "lift", ("cup",), init=holding, term=lifted, distance=lift_distance, horizon=30,
+        "lift", ("cup",), init=holding, term=lifted, distance=lift_distance, horizon=30, shaping_scale=SHAPING_SCALE,
         maintain=holding, description="raise the held cup to 0.10 m",
     ),
     "carry": OptionSpec(
-        "carry", ("cup", "target"), init=lifted, term=above_target, distance=carry_distance, horizon=60,
+        "carry", ("cup", "target"), init=lifted, term=above_target, distance=carry_distance, horizon=60, shaping_scale=SHAPING_SCALE,
         description="move the lifted cup over the target",
     ),
     "place": OptionSpec(
-        "place", ("cup", "target"), init=above_target, term=placed, distance=place_distance, horizon=40,
+        "place", ("cup", "target"), init=above_target, term=placed, distance=place_distance, horizon=40, shaping_scale=SHAPING_SCALE,
         maintain=place_maintain, description="set the cup down on the target slot, handle aligned, and let go",
     ),
 }  # fmt: skip
@@ -549,7 +559,7 @@ def _u(rng, lo, hi):
 
 def _flip(rng):
     """The cup's handle axis is symmetric: an aligned yaw is aligned modulo pi."""
-    return PI * float(rng.integers(2))
+    return PI if rng.random() < 0.5 else 0.0
 
 
 def _upright_cup(sim):
@@ -661,82 +671,33 @@ class KinematicDomain(Domain):
     def probe_stager(self, option: str) -> Stager:
         return PROBE_STAGERS[choose("option", option, self.option_names)]
 
+    def oracle_embedding(self, features: FeatureView) -> np.ndarray:
+        """States relative to the objects: where the cup and target are on the table does not matter."""
+        a = np.atleast_2d(features.array)
+        rel_cup = a[:, EE_X:EE_X + 3] - a[:, CUP_X:CUP_X + 3]
+        cup_to_target = a[:, CUP_X:CUP_X + 2] - a[:, TARGET_X:TARGET_X + 2]
+        return np.column_stack([
+            rel_cup, a[:, EE_CUP_YAW], a[:, GRIPPER], a[:, GRASPED], a[:, CUP_Z],
+            cup_to_target, a[:, CUP_TARGET_YAW], a[:, TIPPED], a[:, CONTEXT],
+        ])  # fmt: skip
+
+    def start_pose(self, option: str, features: FeatureView) -> tuple[np.ndarray, np.ndarray]:
+        """The pose a start of ``option`` is judged by, in the frame that matters to it.
+
+        reach/grasp/lift: gripper relative to the cup, with the gripper-handle yaw;
+        carry: the cup's position (its height is what carry cares about);
+        place: the cup relative to the target, with the cup-slot yaw.
+        """
+        a = np.atleast_2d(features.array)
+        choose("option", option, self.option_names)
+        if option == "carry":
+            return a[:, CUP_X:CUP_X + 3], _yaw_quat(np.zeros(len(a)))
+        if option == "place":
+            return a[:, CUP_X:CUP_X + 3] - a[:, TARGET_X:TARGET_X + 3], _yaw_quat(a[:, CUP_TARGET_YAW])
+        return a[:, EE_X:EE_X + 3] - a[:, CUP_X:CUP_X + 3], _yaw_quat(a[:, EE_CUP_YAW])
+
     def facts(self, features: np.ndarray) -> dict[str, bool]:
         view = LAYOUT.view(features)
         if view.array.ndim == 1:
             return {name: bool(fn(view)) for name, fn in FACTS.items()}
         return {name: np.asarray(fn(view), dtype=bool) for name, fn in FACTS.items()}
-
-
-# --- Gymnasium registration ---------------------------------------------------------
-
-ENV_IDS = {option: f"retread/KinematicPickPlace-{option.capitalize()}-v0" for option in KinematicDomain.option_names}
-
-
-class _SpecPair:
-    """Both meanings of ``env.spec``: the option's :class:`OptionSpec` first, then Gymnasium's ``EnvSpec``."""
-
-    __slots__ = ("option", "gym")
-
-    def __init__(self, option: OptionSpec, gym_spec=None):
-        self.option, self.gym = option, gym_spec
-
-    def __getattr__(self, name):
-        if name.startswith("__") or name in _SpecPair.__slots__:
-            raise AttributeError(name)
-        try:
-            return getattr(self.option, name)
-        except AttributeError:
-            pass
-        if self.gym is not None:
-            return getattr(self.gym, name)
-        if name == "nondeterministic":
-            return False
-        raise AttributeError(f"{type(self.option).__name__!s} has no attribute {name!r}")
-
-    def __setattr__(self, name, value):
-        if name in _SpecPair.__slots__:
-            object.__setattr__(self, name, value)
-        elif self.gym is not None:  # wrappers annotate the EnvSpec (additional_wrappers, ...)
-            setattr(self.gym, name, value)
-        else:
-            raise AttributeError(f"cannot set {name!r}: no Gymnasium EnvSpec")
-
-    def __repr__(self):
-        return f"_SpecPair({self.option.signature}, {getattr(self.gym, 'id', None)})"
-
-
-class GymOptionEnv(OptionEnv):
-    """:class:`OptionEnv` as registered with Gymnasium.
-
-    Workaround: ``OptionEnv`` keeps its OptionSpec in ``self.spec``, the attribute
-    Gymnasium uses for the ``EnvSpec`` (``gym.make`` overwrites it, ``check_env``
-    reads ``spec.nondeterministic``/``spec.make``). Here ``spec`` keeps both, so
-    the registered ids work. Drop this class once base.OptionEnv stops using the name.
-    """
-
-    @property
-    def spec(self):
-        return self._spec_pair
-
-    @spec.setter
-    def spec(self, value):
-        pair = self.__dict__.get("_spec_pair")
-        if isinstance(value, OptionSpec):
-            self._spec_pair = _SpecPair(value, pair.gym if pair else None)
-        elif isinstance(value, _SpecPair):
-            self._spec_pair = value
-        else:
-            if pair is None:
-                raise TypeError("GymOptionEnv got a Gymnasium EnvSpec before its OptionSpec")
-            self._spec_pair = _SpecPair(pair.option, value)
-
-
-def make_option_env(option: str, **kwargs):
-    """Gymnasium entry point: the OptionEnv of one option, started from its own origin."""
-    return GymOptionEnv(KinematicDomain(), option, **kwargs)
-
-
-for _option, _env_id in ENV_IDS.items():
-    if _env_id not in gym.registry:
-        gym.register(id=_env_id, entry_point=f"{__name__}:make_option_env", kwargs={"option": _option})

@@ -16,7 +16,7 @@ from retread.domains.base import Continue, OwnOrigin
 from retread.domains.chain import ChainRunner, StepOutcome
 from retread.errors import RetreadError
 from retread.planning import htn
-from retread.planning.library import Library
+from retread.adaptation.library import Library
 
 
 @dataclass

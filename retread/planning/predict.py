@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from retread.composability.oracle import Oracle, PairPrediction, SequencePrediction
 from retread.planning import htn
-from retread.planning.library import Library
+from retread.adaptation.library import Library
 
 DEFAULT_DOMAIN = "kinematic"
 

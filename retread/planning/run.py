@@ -9,7 +9,7 @@ import numpy as np
 
 from retread.errors import choose
 from retread.planning.executor import EpisodeReport, Executor
-from retread.planning.library import Library
+from retread.adaptation.library import Library
 from retread.planning.predict import DEFAULT_DOMAIN, TaskPrediction, predict
 from retread.stats import rate_with_interval
 

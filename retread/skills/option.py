@@ -26,9 +26,11 @@ TERM_BONUS = 1000.0  # paper eq. 1: reward when TERM holds
 class OptionSpec:
     """A parameterised goal skill.
 
-    ``shaping`` returns the distance that the paper's reward ``-tanh(dist)^2``
-    is computed from; the env adds :data:`TERM_BONUS` when ``term`` holds.
-    ``maintain`` defaults to ``init`` (the paper's goal skills).
+    ``distance`` returns the distance that the paper's reward
+    ``-tanh(shaping_scale * dist)^2`` is computed from (``shaping_scale`` turns
+    metres into the range where tanh still has slope); the env adds
+    :data:`TERM_BONUS` when ``term`` holds. ``maintain`` defaults to ``init``
+    (the paper's goal skills).
     """
 
     name: str
@@ -39,6 +41,7 @@ class OptionSpec:
     horizon: int
     maintain: Predicate | None = None
     description: str = ""
+    shaping_scale: float = 1.0
 
     def holds(self, condition: str, features: FeatureView) -> np.ndarray:
         predicate = {"init": self.init, "term": self.term, "maintain": self.maintain or self.init}[condition]

@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -114,7 +115,7 @@ class SampleSet:
             with np.load(path, allow_pickle=False) as data:
                 header = json.loads(str(data["header"]))
                 arrays = {name: data[name] for name in data.files if name != "header"}
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError, EOFError) as exc:
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile, zlib.error, json.JSONDecodeError, EOFError) as exc:
             raise RetreadError(f"sample set {path} is corrupt ({exc.__class__.__name__}: {exc}){fix}") from None
         if header.get("format") != FORMAT_VERSION:
             raise RetreadError(f"sample set {path} has format {header.get('format')}, expected {FORMAT_VERSION}{fix}")

@@ -136,7 +136,9 @@ class _Trainer:
         self.state["rng"] = _rng_state(model)
         save_model(model, self.checkpoint_dir / "model.zip")
         with atomic_path(self.checkpoint_dir / "replay.pkl") as tmp:
-            model.save_replay_buffer(tmp)
+            named = tmp.with_suffix(".pkl")  # SB3 appends ".pkl" to any other name
+            model.save_replay_buffer(named)
+            named.replace(tmp)
         self.recorder.to_set(self.config.seed).save(self.checkpoint_dir / "origin.npz")
         # state.json last: a checkpoint is complete only when it names the step it was taken at
         write_json_atomic(self.checkpoint_dir / "state.json", self.state)
@@ -191,8 +193,16 @@ class _Trainer:
                 f"{self.run_dir} already holds a training checkpoint; pass --resume to continue it "
                 "or choose another --run-dir (nothing was changed)"
             )
-        if self.run_dir.joinpath("report.json").exists():
-            raise RetreadError(f"{self.run_dir} holds a finished run; choose another --run-dir")
+        report = self.run_dir / "report.json"
+        if report.exists():
+            done = json.loads(report.read_text())
+            if done["converged"]:
+                raise RetreadError(f"{self.run_dir} holds a converged run; choose another --run-dir to train again")
+            if cfg.total_steps <= done["steps"]:
+                raise RetreadError(
+                    f"{self.run_dir} already used {done['steps']} steps without converging; "
+                    f"pass --resume with --steps above {done['steps']} to continue it"
+                )
         self.run_dir.mkdir(parents=True, exist_ok=True)
         write_bytes_atomic(self.run_dir / "config.yml", yaml.safe_dump(cfg.to_dict(), sort_keys=True).encode())
         if has_checkpoint:
@@ -298,7 +308,6 @@ class _Trainer:
         }
         write_json_atomic(self.run_dir / "report.json", report)
         self.eval_env.close()
-        (self.checkpoint_dir / "replay.pkl").unlink(missing_ok=True)  # the big file; the run is finished
         return TrainResult(self.run_dir, converged, int(model.num_timesteps), self.state["converged_at"], success, self.state["curve"], wall)
 
 

@@ -92,6 +92,7 @@ class Kinova3CupEnv(ManipulationEnv):
         self.table_offset = np.array(TABLE_OFFSET, dtype=np.float64)
         self.use_observables = observables
         self.context = 0
+        self._cup_unit_inertia = None
         self.cup = None
         self.target = None
         self.placement_initializer = None
@@ -185,9 +186,10 @@ class Kinova3CupEnv(ManipulationEnv):
             raise ValueError(f"cup context must be one of {CONTEXTS}, got {context}")
         self.context = context
         model = self.sim.model
-        scale = CUP_MASS[context] / model.body_mass[self.cup_body_id]
-        model.body_mass[self.cup_body_id] *= scale
-        model.body_inertia[self.cup_body_id] *= scale
+        if getattr(self, "_cup_unit_inertia", None) is None:  # inertia per kg of the cylinder, from the model
+            self._cup_unit_inertia = model.body_inertia[self.cup_body_id] / model.body_mass[self.cup_body_id]
+        model.body_mass[self.cup_body_id] = CUP_MASS[context]
+        model.body_inertia[self.cup_body_id] = self._cup_unit_inertia * CUP_MASS[context]
 
     def set_target(self, pos) -> None:
         self.sim.model.body_pos[self.target_body_id] = np.asarray(pos, dtype=np.float64)

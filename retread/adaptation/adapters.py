@@ -1,0 +1,244 @@
+"""Adapters: make a connected-but-not-composable pair (o_i, o_j) composable.
+
+``adapter.adapt(upstream, downstream, budget)`` retrains one of the two:
+
+- ``origin``          (paper) new o_j trained from states where o_i really ends (R_i): O'_j >= R_i
+- ``origin-finetune`` (ours)  o_j warm-started, trained from a mix of R_i and its own origin
+- ``rm-centroid``     (paper) new o_i trained to end at the O_j sample nearest O_j's centroid
+- ``rm-median``       (paper abstract) ... at the medoid of O_j
+- ``rm-density``      (paper) ... at the O_j sample with the most neighbours
+- ``rm-support``      (ours)  new o_i trained to end anywhere o_j's competence model predicts success
+
+The adapted option is stored in the zoo like an independent one, with a
+manifest naming method, pair, budget, samples and parent hashes; asking again
+for the same adaptation returns the cached one.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from retread.adaptation.goals import GOALS
+from retread.adaptation.library import Library
+from retread.adaptation.tasks import GoalPoseTask, SupportTask
+from retread.composability.oracle import Oracle
+from retread.composability.sets import OptionRecord
+from retread.domains.base import Mixture, OwnOrigin, StatePool
+from retread.domains.chain import measure_chain
+from retread.domains.training import default_run_dir, option_config, option_job
+from retread.errors import RetreadError, choose
+from retread.skills.io import write_json_atomic
+from retread.skills.training import TrainingJob, train
+from retread.skills.zoo import ZooEntry, publish, read_entry
+from retread.stats import rate_with_interval
+
+
+@dataclass
+class Adaptation:
+    method: str
+    upstream: str
+    downstream: str
+    retrained: str  # which option of the pair was retrained
+    variant: str  # zoo name of the adapted option
+    samples: int  # env steps spent training it
+    converged: bool
+    curve: list
+    before: dict  # {"predicted": float, "measured": {rate, low, high, n}}
+    after: dict
+    entry: ZooEntry
+    cached: bool = False
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "entry"} | {"path": str(self.entry.path)}
+
+
+@dataclass
+class AdaptContext:
+    library: Library
+    upstream: OptionRecord
+    downstream: OptionRecord
+    seed: int
+    oracle: Oracle = field(repr=False, default=None)
+
+    @property
+    def domain(self):
+        return self.library.domain
+
+
+class Adapter(ABC):
+    name: str
+    retrains: str  # "upstream" or "downstream"
+
+    @abstractmethod
+    def job(self, ctx: AdaptContext) -> TrainingJob:
+        """The training job that produces the adapted option."""
+
+    def describe(self) -> str:
+        return (self.__doc__ or self.name).strip().splitlines()[0]
+
+    def variant(self, upstream: str, downstream: str) -> str:
+        return f"{self.retrained(upstream, downstream)}__{self.name}__{upstream}-{downstream}"
+
+    def adapt(self, library: Library, upstream: str, downstream: str, budget: int, *, seed: int = 0,
+              measure_episodes: int = 200, log=print, progress: bool = False) -> Adaptation:
+        domain = library.domain
+        ctx = AdaptContext(library, library.record(upstream), library.record(downstream), seed,
+                           Oracle(domain.oracle_embedding, seed=seed))
+        check_adjacent(ctx)
+        retrained = self.retrained(upstream, downstream)
+        config = option_config(domain, retrained, total_steps=budget, seed=seed)
+        minimum = int(config.algo_kwargs.get("learning_starts", 100)) + config.eval_every
+        if budget < minimum:
+            raise RetreadError(
+                f"a budget of {budget} steps cannot converge: training first collects {config.algo_kwargs.get('learning_starts', 100)} "
+                f"random steps and evaluates every {config.eval_every}; use --budget {minimum} or more"
+            )
+        variant = self.variant(upstream, downstream)
+        parents = {name: library.entry(name).manifest["files"]["model.zip"] for name in (upstream, downstream)}
+        cached = self._cached(library, variant, parents, budget)
+        if cached is not None:
+            m = cached.manifest
+            return Adaptation(self.name, upstream, downstream, m["option"], variant, m["steps"], m["converged"], m["curve"],
+                              m["before"], m["after"], cached, cached=True, note="reused from the zoo")
+        before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
+        run_dir = default_run_dir(domain, variant, seed)
+        log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
+        result = train(self.job(ctx), config, run_dir, resume=(run_dir / "checkpoint" / "state.json").exists(), progress=progress, log=log)
+        entry = publish(run_dir, library.root / "adapted" / variant, {
+            "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
+            "budget": budget, "parents": parents,
+            "command": f"retread adapt {upstream} {downstream} --method {self.name} --budget {budget} --seed {seed} --domain {domain.name}",
+        })
+        after = self._pair_quality(ctx, library, upstream, downstream, variant, measure_episodes, seed)
+        manifest = entry.manifest | {"before": before, "after": after}
+        write_json_atomic(entry.path / "manifest.json", manifest)
+        entry = read_entry(entry.path)
+        note = "" if result.converged else "did not converge within the budget: kept as a partial policy, marked converged=false, never used as converged"
+        return Adaptation(self.name, upstream, downstream, retrained, variant, result.steps,
+                          result.converged, result.curve, before, after, entry, note=note)
+
+    def retrained(self, upstream: str, downstream: str) -> str:
+        return upstream if self.retrains == "upstream" else downstream
+
+    def _cached(self, library: Library, variant: str, parents: dict, budget: int) -> ZooEntry | None:
+        path = library.root / "adapted" / variant
+        if not (path / "manifest.json").exists():
+            return None
+        entry = read_entry(path)
+        m = entry.manifest
+        if m.get("parents") != parents or "after" not in m:
+            return None  # made from other parents, or interrupted before it was measured
+        return entry if m["converged"] or m["budget"] >= budget else None
+
+    def _pair_quality(self, ctx: AdaptContext, library: Library, upstream: str, downstream: str, variant: str | None,
+                      episodes: int, seed: int) -> dict:
+        up_variant = variant if variant and self.retrains == "upstream" else None
+        down_variant = variant if variant and self.retrains == "downstream" else None
+        up_record, down_record = library.record(upstream, up_variant), library.record(downstream, down_variant)
+        predicted = ctx.oracle.pair(up_record, down_record)
+        measured = measure_pair(library, (upstream, up_variant), (downstream, down_variant), episodes, seed + 777)
+        return {"predicted": predicted.predicted_success, "verdict": predicted.verdict, "measured": measured}
+
+
+def measure_pair(library: Library, upstream: tuple[str, str | None], downstream: tuple[str, str | None], episodes: int, seed: int) -> dict:
+    """Run the pair from the upstream option's own origin ``episodes`` times: measured pair success."""
+    if episodes <= 0:
+        return rate_with_interval([])
+    options = [(name, library.option(name, variant).policy) for name, variant in (upstream, downstream)]
+    return rate_with_interval([c.success for c in measure_chain(library.domain, options, episodes, seed)])
+
+
+def check_adjacent(ctx: AdaptContext) -> None:
+    """A pair is adjacent when the upstream's real end states satisfy the downstream's INIT (connected)."""
+    ends = ctx.upstream.successful_ends()
+    if len(ends) == 0:
+        raise RetreadError(f"{ctx.upstream.name} never succeeded in its recorded result set; retrain it before adapting")
+    connected = ctx.oracle.connected(ends.view(), ctx.downstream)
+    if connected < 0.9:
+        raise RetreadError(
+            f"{ctx.upstream.name} and {ctx.downstream.name} are not adjacent in any plan: only {connected:.0%} of "
+            f"{ctx.upstream.name}'s end states satisfy INIT of {ctx.downstream.name}; adapt a pair that a plan chains"
+        )
+
+
+class OriginAdapter(Adapter):
+    """Origin (paper): a new downstream policy trained from where the upstream option really ends."""
+
+    name, retrains = "origin", "downstream"
+
+    def job(self, ctx):
+        return option_job(ctx.domain, ctx.downstream.name, start=StatePool(ctx.upstream.successful_ends().states))
+
+
+class OriginFinetuneAdapter(Adapter):
+    """Origin-finetune (ours): warm-start the downstream policy, train from upstream ends mixed with its own origin."""
+
+    name, retrains = "origin-finetune", "downstream"
+
+    def job(self, ctx):
+        start = Mixture([(StatePool(ctx.upstream.successful_ends().states), 0.5), (OwnOrigin(), 0.5)])
+        return option_job(ctx.domain, ctx.downstream.name, start=start,
+                          warm_start=ctx.library.entry(ctx.downstream.name).path / "model.zip")
+
+
+class GoalSampleAdapter(Adapter):
+    """Result method (paper): a new upstream policy trained to end at one chosen sample of the downstream origin set."""
+
+    retrains = "upstream"
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def describe(self):
+        return {"rm-centroid": "RM-Centroid (paper): upstream retrained to end at the O_j sample nearest its centroid",
+                "rm-median": "RM-Median (paper abstract): upstream retrained to end at the medoid of O_j",
+                "rm-density": "RM-Density (paper): upstream retrained to end at the O_j sample with the most neighbours"}[self.name]
+
+    def goal(self, ctx):
+        pos, quat = ctx.domain.start_pose(ctx.downstream.name, ctx.downstream.origin.view())
+        i = GOALS[self.name](np.asarray(pos), np.asarray(quat))
+        return pos[i], quat[i]
+
+    def job(self, ctx):
+        goal_pos, goal_quat = self.goal(ctx)
+        pose = lambda f, _d=ctx.domain, _o=ctx.downstream.name: _d.start_pose(_o, f)  # noqa: E731
+        task = GoalPoseTask(ctx.upstream.spec, pose, goal_pos, goal_quat)
+        return option_job(ctx.domain, ctx.upstream.name, task=task)
+
+
+class SupportAdapter(Adapter):
+    """RM-Support (ours): upstream retrained to end anywhere the downstream competence model predicts success."""
+
+    name, retrains = "rm-support", "upstream"
+
+    def job(self, ctx):
+        down = ctx.downstream
+        competence = ctx.oracle.competence(down)
+        good = down.origin.subset(competence.predict(ctx.domain.oracle_embedding(down.origin.view())) >= 0.9)
+        if len(good) == 0:
+            raise RetreadError(f"{down.name}'s competence model predicts success nowhere in its origin set; retrain it first")
+        pos, quat = ctx.domain.start_pose(down.name, good.view())
+        pose = lambda f, _d=ctx.domain, _o=down.name: _d.start_pose(_o, f)  # noqa: E731
+        task = SupportTask(ctx.upstream.spec, pose, ctx.domain.oracle_embedding, competence, pos, quat)
+        return option_job(ctx.domain, ctx.upstream.name, task=task)
+
+
+ADAPTERS: dict[str, Adapter] = {
+    a.name: a
+    for a in (
+        OriginAdapter(),
+        OriginFinetuneAdapter(),
+        GoalSampleAdapter("rm-centroid"),
+        GoalSampleAdapter("rm-median"),
+        GoalSampleAdapter("rm-density"),
+        SupportAdapter(),
+    )
+}
+
+
+def get_adapter(name: str) -> Adapter:
+    return ADAPTERS[choose("adaptation method", name, ADAPTERS)]

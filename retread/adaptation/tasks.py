@@ -1,0 +1,72 @@
+"""Training tasks of the result methods: end where the downstream option can start.
+
+Both keep the upstream option's TERM as part of success (it must still do its
+job) and change where it should finish:
+
+- :class:`GoalPoseTask` (RM-Centroid / RM-Median / RM-Density, paper eqs. 2-4):
+  reward -10 tanh(d)^2, d = ||p_goal - p|| + w (1 - |q . q_goal|), success when
+  d <= 0.01 and TERM holds. Poses are the downstream option's *start pose*
+  (the domain says in which frame, e.g. gripper relative to the cup), so a goal
+  taken from one scene means the same thing in every other scene.
+- :class:`SupportTask` (RM-Support, ours): success when TERM holds and the
+  downstream competence model predicts success from here; shaping is the pose
+  distance to the nearest origin sample where the downstream option succeeded.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from retread.composability.distance import PoseIndex, pose_distance
+from retread.composability.oracle import CompetenceModel, Embedding
+from retread.domains.base import OptionTask
+from retread.skills.features import FeatureView
+from retread.skills.option import OptionSpec
+
+PoseFn = Callable[[FeatureView], tuple[np.ndarray, np.ndarray]]
+
+RM_SCALE = 10.0  # paper eq. 2
+RM_TOLERANCE = 0.01  # paper: success when the pose distance is at most 0.01
+
+
+class GoalPoseTask(OptionTask):
+    scale = RM_SCALE
+
+    def __init__(self, spec: OptionSpec, pose: PoseFn, goal_pos: np.ndarray, goal_quat: np.ndarray,
+                 rotation_weight: float = 1.0, tolerance: float = RM_TOLERANCE):
+        super().__init__(spec)
+        self.pose, self.goal_pos, self.goal_quat = pose, np.asarray(goal_pos), np.asarray(goal_quat)
+        self.w, self.tolerance = rotation_weight, tolerance
+
+    def distance(self, features) -> float:
+        pos, quat = self.pose(features)
+        return float(pose_distance(pos, quat, self.goal_pos, self.goal_quat, self.w))
+
+    def success(self, features) -> bool:
+        return bool(self.spec.term(features)) and self.distance(features) <= self.tolerance
+
+    def describe(self) -> str:
+        return f"goal-pose(tol={self.tolerance})"
+
+
+class SupportTask(OptionTask):
+    scale = RM_SCALE
+
+    def __init__(self, spec: OptionSpec, pose: PoseFn, embed: Embedding, competence: CompetenceModel,
+                 good_pos: np.ndarray, good_quat: np.ndarray, rotation_weight: float = 1.0, min_competence: float = 0.9):
+        super().__init__(spec)
+        self.pose, self.embed, self.competence = pose, embed, competence
+        self.index = PoseIndex(good_pos, good_quat, rotation_weight)
+        self.min_competence = min_competence
+
+    def distance(self, features) -> float:
+        pos, quat = self.pose(features)
+        return float(self.index.knn(pos, quat, 1)[0][0, 0])
+
+    def success(self, features) -> bool:
+        return bool(self.spec.term(features)) and float(self.competence.predict(self.embed(features))[0]) >= self.min_competence
+
+    def describe(self) -> str:
+        return f"support(competence>={self.min_competence})"

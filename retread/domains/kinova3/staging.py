@@ -1,0 +1,283 @@
+"""Start states for each option: the origin stagers and the broader probe stagers.
+
+An *origin stager* is the start distribution an independent trainer of that
+option would pick (paper: each option trained on its own); a *probe stager*
+samples the same INIT more broadly, to map where a policy is competent.
+
+Staging teleports, it does not drive: arm joints come from damped-least-squares
+IK on ``qpos`` (MuJoCo Jacobians, no physics steps). For cup-in-hand starts the
+fingers are set to a calibrated closed-on-cup configuration, the cup's free
+joint is put between them, and one control step with the gripper closing lets
+the contacts settle. The controller goals are then re-synced to the pose so the
+arm does not jump. A sampled pose whose open fingers would cut into the cup, or
+that collides, is redrawn inside the stager.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from retread.domains.kinova3.constants import (
+    CARRY_XY,
+    CUP_HALF_HEIGHT,
+    EE_DOWN_MAT,
+    LIFT_HEIGHT,
+    NEAR_XY,
+    NEAR_Z,
+    PLACEMENT_X,
+    PLACEMENT_Y,
+    TABLE_OFFSET,
+)
+from retread.domains.kinova3.options import LAYOUT
+from retread.domains.kinova3.simulator import Kinova3Simulator
+
+HOLD_SETTLE_STEPS = 1
+CALIBRATION_STEPS = 14
+MAX_REDRAWS = 30
+LAYOUT_GRASPED = LAYOUT.slice("grasped").start
+_FLIP = np.diag([1.0, -1.0, -1.0])  # cup frame from grip-site frame: cup axis = -approach axis
+
+
+# --- rotations -------------------------------------------------------------------
+
+
+def rot_z(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_axis(axis, angle: float) -> np.ndarray:
+    quat = np.empty(4)
+    mujoco.mju_axisAngle2Quat(quat, np.asarray(axis, dtype=np.float64), float(angle))
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    return mat.reshape(3, 3)
+
+
+def mat2quat(mat) -> np.ndarray:
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.asarray(mat, dtype=np.float64).reshape(9))
+    return quat
+
+
+def gripper_down(yaw: float = 0.0, tilt: float = 0.0, tilt_dir: float = 0.0) -> np.ndarray:
+    """Grip-site orientation: top-down, turned by ``yaw`` about world z, tilted by ``tilt`` about a horizontal axis."""
+    mat = rot_z(yaw) @ EE_DOWN_MAT
+    if tilt:
+        mat = rot_axis((np.cos(tilt_dir), np.sin(tilt_dir), 0.0), tilt) @ mat
+    return mat
+
+
+def _tilt(rng, max_deg: float) -> tuple[float, float]:
+    return float(np.radians(max_deg) * np.sqrt(rng.uniform())), float(rng.uniform(-np.pi, np.pi))
+
+
+def _disk(rng, radius: float) -> np.ndarray:
+    r = radius * np.sqrt(rng.uniform())
+    a = rng.uniform(-np.pi, np.pi)
+    return np.array([r * np.cos(a), r * np.sin(a)])
+
+
+def _table_z(sim: Kinova3Simulator) -> float:
+    return float(sim.d.site_xpos[sim.table_site][2])
+
+
+def _cup_xy(sim: Kinova3Simulator) -> np.ndarray:
+    return sim.d.xpos[sim.cup_body][:2].copy()
+
+
+def _target_xy(sim: Kinova3Simulator) -> np.ndarray:
+    return sim.d.xpos[sim.target_body][:2].copy()
+
+
+# --- building blocks -------------------------------------------------------------
+
+
+def stage_open_hand(sim: Kinova3Simulator, ee_pos, ee_mat) -> bool:
+    """Arm at (ee_pos, ee_mat) by IK, gripper fully open, the cup left where it is."""
+    cup = sim.d.qpos[sim.cup_qpos].copy()
+    _, ok = sim.solve_ik(ee_pos, ee_mat)
+    sim.open_gripper()
+    sim.set_cup_pose(cup[:3], cup[3:])
+    sim.finish_staging()
+    return ok and sim.cup_penetration() < 1e-4 and not sim.violations()
+
+
+def held_grasp(sim: Kinova3Simulator) -> dict:
+    """Finger angles and cup offset (grip-site frame) of a real top-down grasp; measured once per simulator."""
+    if sim._held_grasp is not None:
+        return sim._held_grasp
+    saved = sim.get_state()
+    table_z = _table_z(sim)
+    cup_pos = np.array([*(TABLE_OFFSET[:2]), table_z + CUP_HALF_HEIGHT + 1e-4])
+    sim.set_cup_pose(cup_pos, (1.0, 0.0, 0.0, 0.0))
+    ok = stage_open_hand(sim, cup_pos, EE_DOWN_MAT)
+    sim.settle(CALIBRATION_STEPS, gripper=1.0)
+    ee_pos, ee_mat = sim.ee_pose()
+    cup_now = sim.d.xpos[sim.cup_body].copy()
+    grasp = {
+        "gripper_qpos": sim.d.qpos[sim.grip_qpos].copy(),
+        "cup_offset": ee_mat.T @ (cup_now - ee_pos),
+        "grasped": bool(sim.features()[LAYOUT_GRASPED]),
+        "ik_ok": ok,
+    }
+    sim.set_state(saved)
+    if not grasp["grasped"]:
+        raise RuntimeError("calibrating the Kinova3 grasp failed: the closed gripper did not hold the cup")
+    sim._held_grasp = grasp
+    return grasp
+
+
+def stage_holding(sim: Kinova3Simulator, cup_pos, ee_mat, *, settle: int = HOLD_SETTLE_STEPS) -> bool:
+    """Cup held in the closed gripper, cup centre at ``cup_pos``, gripper orientation ``ee_mat``."""
+    grasp = held_grasp(sim)
+    cup_pos = np.asarray(cup_pos, dtype=np.float64)
+    ee_pos = cup_pos - ee_mat @ grasp["cup_offset"]
+    _, ok = sim.solve_ik(ee_pos, ee_mat)
+    sim.set_gripper(grasp["gripper_qpos"], 1.0)
+    sim.set_cup_pose(cup_pos, mat2quat(ee_mat @ _FLIP))
+    sim.finish_staging()
+    if settle:
+        sim.settle(settle, gripper=1.0)
+    return ok
+
+
+def _redraw(sim, rng, draw: Callable[[], bool]) -> None:
+    """Call ``draw`` until it reports a clean state (or give up; OptionEnv checks INIT and retries)."""
+    for _ in range(MAX_REDRAWS):
+        if draw():
+            return
+
+
+# --- reach -------------------------------------------------------------------------
+
+
+def reach_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
+    """Robosuite's own reset pose (home joints + N(0, 0.02) noise, drawn in new_scene), gripper opened."""
+    sim.open_gripper()
+    sim.finish_staging()
+
+
+def reach_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
+    """Open gripper anywhere over the table: 8-35 cm up, yaw +-90 deg, tilted up to 30 deg."""
+    table_z = _table_z(sim)
+    cup_xy = _cup_xy(sim)
+
+    def draw():
+        xy = np.array([rng.uniform(-0.25, 0.2), rng.uniform(-0.3, 0.3)]) + np.asarray(TABLE_OFFSET[:2])
+        z = table_z + rng.uniform(0.08, 0.35)
+        if np.linalg.norm(xy - cup_xy) < 0.09 and z < table_z + 2 * CUP_HALF_HEIGHT + 0.06:
+            return False  # would start inside or on top of the cup
+        return stage_open_hand(sim, [*xy, z], gripper_down(rng.uniform(-np.pi / 2, np.pi / 2), *_tilt(rng, 30.0)))
+
+    _redraw(sim, rng, draw)
+
+
+# --- grasp -------------------------------------------------------------------------
+
+
+def _grasp_pose(sim, rng, xy_radius, dz_range, max_tilt_deg, yaw_range):
+    cup = sim.d.xpos[sim.cup_body].copy()
+    pos = cup + np.array([*_disk(rng, xy_radius), rng.uniform(*dz_range)])
+    return pos, gripper_down(rng.uniform(-yaw_range, yaw_range), *_tilt(rng, max_tilt_deg))
+
+
+def grasp_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
+    """Open gripper straight over the cup at grasp height: xy within 6 mm, 0-1 cm high, yaw +-0.15 rad."""
+    _redraw(sim, rng, lambda: stage_open_hand(sim, *_grasp_pose(sim, rng, 0.006, (0.0, 0.01), 3.0, 0.15)))
+
+
+def grasp_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
+    """Anywhere in ``near``: xy within 1.8 cm, +-1.3 cm in height, yaw +-90 deg, tilted up to 20 deg."""
+    xy, dz = 0.9 * NEAR_XY, 0.9 * NEAR_Z
+    _redraw(sim, rng, lambda: stage_open_hand(sim, *_grasp_pose(sim, rng, xy, (-dz, dz), 20.0, np.pi / 2)))
+
+
+# --- cup in hand ---------------------------------------------------------------------
+
+
+def _hold_at(sim, cup_xy, height, yaw, tilt=(0.0, 0.0)) -> bool:
+    table_z = _table_z(sim)
+    cup_pos = np.array([cup_xy[0], cup_xy[1], table_z + CUP_HALF_HEIGHT + height])
+    stage_holding(sim, cup_pos, gripper_down(yaw, *tilt))
+    f = sim.features()
+    return bool(f[LAYOUT_GRASPED] > 0.5) and not sim.violations()
+
+
+def lift_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
+    """Cup where the scene put it, standing on the table, grasped top-down (yaw +-0.15 rad)."""
+    cup_xy = _cup_xy(sim)
+    _redraw(sim, rng, lambda: _hold_at(sim, cup_xy, 5e-4, rng.uniform(-0.15, 0.15)))
+
+
+def lift_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
+    """Cup grasped anywhere over the placement area, 0-8 cm up, yaw +-90 deg, tilted up to 10 deg."""
+
+    def draw():
+        xy = np.array([rng.uniform(*PLACEMENT_X), rng.uniform(*PLACEMENT_Y)]) + np.asarray(TABLE_OFFSET[:2])
+        height = 5e-4 if rng.uniform() < 0.3 else rng.uniform(0.0, 0.08)
+        tilt = _tilt(rng, 10.0) if height > 0.01 else (0.0, 0.0)
+        return _hold_at(sim, xy, height, rng.uniform(-np.pi / 2, np.pi / 2), tilt)
+
+    _redraw(sim, rng, draw)
+
+
+def carry_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
+    """Cup held straight above where the scene put it, bottom 12 +- 1 cm above the table."""
+    cup_xy = _cup_xy(sim)
+    _redraw(sim, rng, lambda: _hold_at(sim, cup_xy + _disk(rng, 0.01), rng.uniform(0.11, 0.13), rng.uniform(-0.15, 0.15)))
+
+
+def carry_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
+    """Cup held anywhere over the table, bottom 11-30 cm up, yaw +-90 deg, tilted up to 15 deg."""
+
+    def draw():
+        xy = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.3, 0.3)]) + np.asarray(TABLE_OFFSET[:2])
+        return _hold_at(
+            sim, xy, rng.uniform(LIFT_HEIGHT + 0.01, 0.30), rng.uniform(-np.pi / 2, np.pi / 2), _tilt(rng, 15.0)
+        )
+
+    _redraw(sim, rng, draw)
+
+
+def place_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
+    """Cup held over the target (within 1.5 cm), bottom 12 +- 1 cm above the table."""
+    target_xy = _target_xy(sim)
+    _redraw(
+        sim, rng, lambda: _hold_at(sim, target_xy + _disk(rng, 0.015), rng.uniform(0.11, 0.13), rng.uniform(-0.15, 0.15))
+    )
+
+
+def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
+    """Cup held within 2.5 cm over the target, bottom 11-25 cm up, yaw +-90 deg, tilted up to 15 deg."""
+    target_xy = _target_xy(sim)
+
+    def draw():
+        return _hold_at(
+            sim,
+            target_xy + _disk(rng, CARRY_XY - 0.005),
+            rng.uniform(LIFT_HEIGHT + 0.01, 0.25),
+            rng.uniform(-np.pi / 2, np.pi / 2),
+            _tilt(rng, 15.0),
+        )
+
+    _redraw(sim, rng, draw)
+
+
+ORIGIN_STAGERS = {
+    "reach": reach_origin,
+    "grasp": grasp_origin,
+    "lift": lift_origin,
+    "carry": carry_origin,
+    "place": place_origin,
+}
+PROBE_STAGERS = {
+    "reach": reach_probe,
+    "grasp": grasp_probe,
+    "lift": lift_probe,
+    "carry": carry_probe,
+    "place": place_probe,
+}

@@ -1,0 +1,114 @@
+"""Training pipeline on a tiny budget: runs, checkpoints, resumes, publishes, verifies."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from retread.domains import get_domain
+from retread.domains.training import option_config, option_job
+from retread.errors import RetreadError
+from retread.skills.samples import SampleSet
+from retread.skills.training import train
+from retread.skills.zoo import publish, read_entry
+
+TINY = dict(
+    eval_every=300,
+    eval_episodes=3,
+    confirm_episodes=3,
+    checkpoint_every=200,
+    result_episodes=20,
+    probe_episodes=10,
+    algo_kwargs={"learning_starts": 100, "buffer_size": 5000, "batch_size": 32},
+    policy_kwargs={"net_arch": [16, 16]},
+)
+
+
+def tiny_config(steps, **extra):
+    domain = get_domain("kinematic")
+    config = option_config(domain, "lift", total_steps=steps, seed=3)
+    for key, value in {**TINY, **extra}.items():
+        setattr(config, key, value)
+    return config
+
+
+@pytest.fixture
+def job():
+    return option_job(get_domain("kinematic"), "lift")
+
+
+def test_train_checkpoint_resume_and_publish(tmp_path, job):
+    run = tmp_path / "run"
+    # an unreachable threshold makes the run use its whole budget, so it stops at a checkpoint
+    first = train(job, tiny_config(400, success_threshold=2.0), run, progress=False, log=lambda _: None)
+    assert first.steps == 400 and not first.converged
+    state = json.loads((run / "checkpoint" / "state.json").read_text())
+    assert state["steps"] == 400
+
+    # an unconverged run continues only with a larger budget, and loses nothing otherwise
+    with pytest.raises(RetreadError, match="--steps above 400"):
+        train(job, tiny_config(400), run, resume=True, progress=False, log=lambda _: None)
+
+    # resuming continues counting from the checkpoint, not from zero
+    resumed = train(job, tiny_config(700, success_threshold=2.0), run, resume=True, progress=False, log=lambda _: None)
+    assert resumed.steps == 700
+
+    origin = SampleSet.load(run / "origin.npz", kind="origin")
+    result = SampleSet.load(run / "result.npz", kind="result")
+    episodes = SampleSet.load(run / "episodes.npz", kind="episodes")
+    assert len(origin) > 0 and origin.states is not None
+    assert len(result) == 20 and result.states is not None
+    assert len(episodes) == 30 and set(episodes.extras) >= {"success", "end_features", "source"}
+    domain = get_domain("kinematic")
+    assert domain.spec("lift").holds("init", origin.view()).all()
+
+    entry = publish(run, tmp_path / "zoo" / "lift", {"name": "lift", "kind": "independent", "command": "retread train lift"})
+    loaded = read_entry(entry.path)
+    assert loaded.manifest["steps"] == 700 and loaded.manifest["converged"] is False
+    assert set(loaded.manifest["files"]) == {"model.zip", "origin.npz", "result.npz", "episodes.npz", "config.yml"}
+    sim = domain.make_simulator()
+    model = loaded.model(observation_space=sim.observation_space, action_space=sim.action_space)
+    assert model.observation_space == sim.observation_space
+
+
+def test_existing_checkpoint_needs_resume(tmp_path, job):
+    run = tmp_path / "run"
+    train(job, tiny_config(300, success_threshold=2.0), run, progress=False, log=lambda _: None)
+    with pytest.raises(RetreadError, match="--resume"):
+        train(job, tiny_config(600), run, progress=False, log=lambda _: None)
+
+
+def test_manifest_hash_mismatch_is_detected(tmp_path, job):
+    run = tmp_path / "run"
+    train(job, tiny_config(300, success_threshold=2.0), run, progress=False, log=lambda _: None)
+    entry = publish(run, tmp_path / "zoo" / "lift", {"command": "retread train lift"})
+    with open(entry.path / "origin.npz", "ab") as f:
+        f.write(b"tampered")
+    with pytest.raises(RetreadError, match="SHA-256"):
+        read_entry(entry.path)
+
+
+def test_mismatched_checkpoint_spaces_are_refused(tmp_path, job):
+    import gymnasium as gym
+    import numpy as np
+
+    run = tmp_path / "run"
+    train(job, tiny_config(300, success_threshold=2.0), run, progress=False, log=lambda _: None)
+    entry = publish(run, tmp_path / "zoo" / "lift", {"command": "retread train lift"})
+    other = gym.spaces.Box(-1, 1, shape=(3,), dtype=np.float32)
+    with pytest.raises(RetreadError, match="observation space"):
+        read_entry(entry.path).model(observation_space=other)
+
+
+def test_broken_yaml_names_the_file(tmp_path):
+    from retread.skills.config import resolve
+
+    bad = tmp_path / "bad.yml"
+    bad.write_text("default:\n  total_steps: [1, 2\n")
+    with pytest.raises(RetreadError, match="not valid YAML at line"):
+        resolve(bad, "lift")
+    typo = tmp_path / "typo.yml"
+    typo.write_text("default:\n  total_stepz: 5\n")
+    with pytest.raises(RetreadError, match="did you mean 'total_steps'"):
+        resolve(typo, "lift")

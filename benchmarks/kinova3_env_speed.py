@@ -2,7 +2,9 @@
 
     .venv/bin/python benchmarks/kinova3_env_speed.py [--steps 400]
 
-All on one core, random actions in [-1, 1]^7, in one run:
+All on one core, random actions in [-1, 1]^7, in one run. Times are CPU time of
+this process (``time.process_time``), so other jobs on a shared machine do not
+count; comparisons alternate blocks in random order from identical states.
 
 (a) the bare robosuite env (``Kinova3CupEnv.step``, what our simulator wraps);
 (b) ``OptionEnv.step`` on the *same* env instance, from the same states with the
@@ -13,9 +15,9 @@ All on one core, random actions in [-1, 1]^7, in one run:
 (c) ``mujoco.mj_step`` x substeps with the controls held: the physics limit,
     i.e. what robosuite's Python controller costs on top.
 
-Then what the speedups bought: BLAS threads (1 vs 2), robosuite observables
-(off vs on), robosuite's ``action_spec`` (recomputed per call) vs our cached
-limits, and reset/staging costs per option.
+Then what the speedups bought: robosuite's action limits cached (on vs off),
+robosuite observables (off vs on), BLAS threads (default vs 1), and
+reset/staging costs per option.
 """
 
 from __future__ import annotations
@@ -26,18 +28,20 @@ import time
 import numpy as np
 
 from retread.domains.kinova3 import Kinova3Domain
-from retread.domains.kinova3.simulator import limit_blas_threads
 
 
 def rate(n: int, seconds: float) -> str:
     return f"{n / seconds:8.1f} steps/s ({1e3 * seconds / n:6.2f} ms/step)"
 
 
+clock = time.process_time
+
+
 def timed(fn, actions) -> float:
-    t = time.perf_counter()
+    t = clock()
     for a in actions:
         fn(a)
-    return time.perf_counter() - t
+    return clock() - t
 
 
 def bench_bare_vs_option_env(domain, option, steps, block, rng):
@@ -45,21 +49,40 @@ def bench_bare_vs_option_env(domain, option, steps, block, rng):
     env.reset(seed=0)
     sim = env.sim
     bare = sim.env  # the robosuite env inside our simulator
-    bare_s = opt_s = 0.0
+
+    def option_step(a):
+        env._t = 0  # keep stepping past termination/horizon: the same physics as (a)
+        env.step(a)
+
+    runs = {"bare": lambda a: bare.step(a.astype(np.float64)), "option": option_step}
+    spent = {name: 0.0 for name in runs}
     done = 0
     while done < steps:
         env.reset()
         start = sim.get_state()
         actions = rng.uniform(-1, 1, (block, 7)).astype(np.float32)  # what action_space.sample() gives
-        sim.set_state(start)
-        bare_s += timed(bare.step, actions.astype(np.float64))
-        sim.set_state(start)
-        env._t = 0
-        opt_s += timed(env.step, actions)  # keeps stepping past termination: same physics as (a)
+        for name in rng.permutation(list(runs)):
+            sim.set_state(start)
+            spent[name] += timed(runs[name], actions)
         done += block
+    bare_s, opt_s = spent["bare"], spent["option"]
     print(f"(a) bare robosuite env.step        {rate(done, bare_s)}")
     print(f"(b) OptionEnv.step ({option:<5})       {rate(done, opt_s)}")
-    print(f"    overhead (b)/(a) - 1           {100 * (opt_s / bare_s - 1):+6.2f} %   (target <= 5 %)")
+    print(f"    overhead (b)/(a) - 1           {100 * (opt_s / bare_s - 1):+6.2f} %   (target <= 5 %; noisy on a shared machine)")
+    # the same overhead without the noise of two physics runs: OptionEnv.step with robosuite's step stubbed
+    # out, so only what we add runs (mj_forward, features, constraints, observation, TERM/maintain/reward)
+    real_step = bare.step
+    bare.step = lambda action: None
+    try:
+        n = 500
+        wrapper_s = timed(option_step, rng.uniform(-1, 1, (n, 7)).astype(np.float32))
+    finally:
+        bare.step = real_step
+    wrapper_ms = 1e3 * wrapper_s / n
+    print(
+        f"    wrapper alone: {wrapper_ms:.3f} ms/step = {100 * wrapper_ms / (1e3 * bare_s / done):.1f} % of (a)"
+        "   (mj_forward + features + checks + observation + OptionEnv)"
+    )
     return env
 
 
@@ -97,59 +120,80 @@ def bench_physics_limit(env, steps):
     sim = env.sim
     m, d = sim.m, sim.d
     substeps = int(round(sim.env.control_timestep / sim.env.model_timestep))
-    t = time.perf_counter()
+    t = clock()
     for _ in range(steps):
         for _ in range(substeps):
             mujoco.mj_step(m, d)
-    seconds = time.perf_counter() - t
+    seconds = clock() - t
     print(f"(c) mujoco.mj_step x {substeps} (physics)    {rate(steps, seconds)}")
 
 
 def bench_variants(steps, block, rng):
-    """Interleaved blocks from identical resets, so the comparisons see the same load and physics."""
+    """Bare env variants, interleaved blocks from identical resets (same physics, same load)."""
     from threadpoolctl import threadpool_limits
 
     from retread.domains.kinova3.scene import Kinova3CupEnv
 
-    base = Kinova3CupEnv(seed=0)
-    with_obs = Kinova3CupEnv(seed=0, observables=True)
-    t = {"1 BLAS thread": 0.0, "2 BLAS threads": 0.0, "observables on": 0.0}
+    envs = {
+        "ours": Kinova3CupEnv(seed=0),
+        "limits not cached": Kinova3CupEnv(seed=0, cache_action_limits=False),
+        "observables on": Kinova3CupEnv(seed=0, observables=True),
+        "1 BLAS thread": None,  # "ours" under threadpool_limits(1)
+    }
+    spent = {name: 0.0 for name in envs}
     done, seed = 0, 0
     while done < steps:
         actions = rng.uniform(-1, 1, (block, 7))
-        for name, env in (("1 BLAS thread", base), ("observables on", with_obs)):
+        for name in rng.permutation(list(envs)):
+            env = envs[name] or envs["ours"]
             env.rng = np.random.default_rng(seed)
             env.reset()
-            t[name] += timed(env.step, actions)
-        with threadpool_limits(limits=2, user_api="blas"):
-            base.rng = np.random.default_rng(seed)
-            base.reset()
-            t["2 BLAS threads"] += timed(base.step, actions)
+            if name == "1 BLAS thread":
+                with threadpool_limits(limits=1, user_api="blas"):
+                    spent[name] += timed(env.step, actions)
+            else:
+                spent[name] += timed(env.step, actions)
         done += block
         seed += 1
-    one = t["1 BLAS thread"]
-    print(f"    bare env, 1 BLAS thread              {rate(done, one)}")
-    two = t["2 BLAS threads"]
-    print(f"    bare env, 2 BLAS threads             {rate(done, two)}   -> 1 thread is {two / one:.1f}x faster")
-    obs = t["observables on"]
-    print(f"    bare env, robosuite observables on   {rate(done, obs)}   -> off saves {100 * (1 - one / obs):.1f} %")
-    n = 2000
-    start = time.perf_counter()
+    # per-step costs measured directly (robust to machine load, unlike whole-step A/B rows below)
+    substeps = int(round(envs["ours"].control_timestep / envs["ours"].model_timestep))
+    for name in ("limits not cached", "ours"):
+        robot = envs[name].robots[0]
+        n = 20000
+        t = clock()
+        for _ in range(n):
+            robot.action_dim
+        per_call = (clock() - t) / n
+        # robosuite asks 3x per substep: robot_env._pre_action (2x), FixedBaseRobot.control (1x)
+        print(f"    robot.action_dim, {name:<18} {1e6 * per_call:6.2f} us/call = {3e3 * substeps * per_call:.3f} ms/step")
+    obs_env = envs["observables on"]
+    n = 200
+    t = clock()
     for _ in range(n):
-        base.action_spec
-    spec_us = 1e6 * (time.perf_counter() - start) / n
-    print(f"    robosuite env.action_spec per call   {spec_us:7.1f} us   (we clip to limits cached at build)")
-    with_obs.close()
-    base.close()
+        for _ in range(substeps):
+            obs_env._update_observables()
+        obs_env._get_observations()
+    print(f"    robosuite observables (robot proprio) update + get      {1e3 * (clock() - t) / n:.3f} ms/step")
+    ours = spent["ours"]
+    print(f"    bare env as used (limits cached, observables off)  {rate(done, ours)}")
+    for name, label in (
+        ("limits not cached", "robosuite's action limits recomputed"),
+        ("observables on", "robosuite observables on"),
+        ("1 BLAS thread", "same, BLAS limited to 1 thread"),
+    ):
+        print(f"    {label:<50} {rate(done, spent[name])}  -> ours is {100 * (spent[name] / ours - 1):+5.1f} % faster")
+    for env in envs.values():
+        if env is not None:
+            env.close()
 
 
 def bench_staging(domain, rng, n):
     sim = domain.make_simulator(seed=0)
     sim.new_scene(rng)
-    t = time.perf_counter()
+    t = clock()
     for _ in range(n):
         sim.new_scene(rng)
-    reset_ms = 1e3 * (time.perf_counter() - t) / n
+    reset_ms = 1e3 * (clock() - t) / n
     print(f"    new_scene (robosuite reset, hard_reset=False)   {reset_ms:6.2f} ms")
     for option in domain.option_names:
         for kind, get in (("origin", domain.origin_stager), ("probe", domain.probe_stager)):
@@ -158,9 +202,9 @@ def bench_staging(domain, rng, n):
             total = 0.0
             for _ in range(n):
                 sim.new_scene(rng)
-                t = time.perf_counter()
+                t = clock()
                 stager(sim, rng)
-                total += time.perf_counter() - t
+                total += clock() - t
             print(f"    {option:<5} {kind:<6} stager                             {1e3 * total / n:6.2f} ms")
 
 
@@ -171,10 +215,9 @@ def main():
     parser.add_argument("--option", default="carry")
     parser.add_argument("--stage-samples", type=int, default=20)
     args = parser.parse_args()
-    limit_blas_threads()
     domain = Kinova3Domain()
     rng = np.random.default_rng(0)
-    print(f"Kinova3 env speed, {args.steps} random-action steps per row (20 Hz control, 2 ms physics step)")
+    print(f"Kinova3 env speed, {args.steps} random-action steps per row, CPU time (20 Hz control, 2 ms physics)")
     env = bench_bare_vs_option_env(domain, args.option, args.steps, args.block, rng)
     bench_physics_limit(env, args.steps)
     print("  inside one simulator step:")

@@ -69,7 +69,8 @@ def predict_cmd(
 def run_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
-    method: str = typer.Option("none", help="how to repair pairs judged not composable: none"),
+    method: str = typer.Option("auto", help="repair for pairs judged not composable: auto, none, origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support"),
+    budget: int = typer.Option(50_000, help="env steps each missing adaptation may train for (cached ones cost nothing)"),
     episodes: int = typer.Option(20, min=1),
     seed: int = typer.Option(0),
     estimator: str = typer.Option("competence"),
@@ -83,13 +84,18 @@ def run_cmd(
     with Progress(console=console, transient=True) as bar:
         job = bar.add_task(f"executing {task}", total=episodes)
         report = plan_and_execute(task, domain, method=method, episodes=episodes, seed=seed, estimator=estimator,
-                                  on_episode=lambda e, _: bar.advance(job))
+                                  budget=budget, on_episode=lambda e, _: bar.advance(job), log=console.log)
     if as_json:
         print(json.dumps(report.to_dict(), indent=2, default=float))
         return
     prediction = report.prediction
     console.print("plan: " + " → ".join(str(s) for s in prediction.plan))
-    console.print(_prediction_table(prediction))
+    console.print(_prediction_table(report.independent))
+    for reason in report.repair.reasons:
+        console.print(f"repair {reason}")
+    if report.repair.variants:
+        console.print("executing with: " + ", ".join(f"{k} = {v}" for k, v in report.repair.variants.items()))
+        console.print(_prediction_table(prediction))
     table = Table(title=f"predicted vs measured, {episodes} episodes, method={method}")
     for col in ("after step", "predicted", "measured (first pass, 95% CI)", "option success (all runs)"):
         table.add_column(col)
@@ -124,6 +130,31 @@ def train_cmd(
     console.print(f"{option}: {state} after {result.steps} steps; own-origin success {_interval(result.success)}; {result.wall_time:.0f} s")
     if entry:
         console.print(f"published to {entry.path}")
+
+
+@app.command("adapt")
+def adapt_cmd(
+    upstream: str,
+    downstream: str,
+    method: str = typer.Option(..., help="origin, origin-finetune, rm-centroid, rm-median, rm-density or rm-support"),
+    domain: str = DomainOpt,
+    budget: int = typer.Option(50_000, help="env steps the retraining may use"),
+    seed: int = typer.Option(0),
+    upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from"),
+    measure_episodes: int = typer.Option(200, help="episodes to measure pair success before and after"),
+):
+    """Adapt the pair UPSTREAM -> DOWNSTREAM with METHOD (cached in the zoo)."""
+    from retread.adaptation.adapters import get_adapter
+    from retread.adaptation.library import Library
+
+    adapter = get_adapter(method)
+    result = adapter.adapt(Library.of(domain), upstream, downstream, budget, seed=seed, upstream_variant=upstream_variant,
+                           measure_episodes=measure_episodes, progress=sys.stdout.isatty())
+    state = "converged" if result.converged else "NOT converged (kept as partial, never used as converged)"
+    console.print(f"{result.variant}: {state}, {result.samples} samples{' (cached)' if result.cached else ''}")
+    for when in ("before", "after"):
+        q = getattr(result, when)
+        console.print(f"  {when:6s} predicted {_pct(q['predicted'])}  measured {_interval(q['measured'])}  ({q['verdict']})")
 
 
 @app.command("evaluate-option")

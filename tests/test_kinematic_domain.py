@@ -14,6 +14,7 @@ from retread.domains.base import StatePool
 from retread.domains.kinematic import (
     LAYOUT,
     OBS,
+    REL_SCALE,
     KinematicDomain,
     KinematicSimulator,
     wrap_half_pi,
@@ -41,7 +42,9 @@ def _toward(err, gain=1 / 0.02):
 
 
 def _obs(o, name):
-    return float(o[OBS[name]])
+    """An observation entry in metres (relative vectors are observed in REL_SCALE units)."""
+    relative = "-" in name and not name.startswith(("sin", "cos"))
+    return float(o[OBS[name]]) / (REL_SCALE if relative else 1.0)
 
 
 def _ee_cup_dyaw(o):  # wrap_{pi/2}(psi - psi_c) from its sin/cos of twice the angle

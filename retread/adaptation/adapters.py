@@ -63,6 +63,7 @@ class AdaptContext:
     downstream: OptionRecord
     seed: int
     oracle: Oracle = field(repr=False, default=None)
+    upstream_variant: str | None = None
 
     @property
     def domain(self):
@@ -80,14 +81,17 @@ class Adapter(ABC):
     def describe(self) -> str:
         return (self.__doc__ or self.name).strip().splitlines()[0]
 
-    def variant(self, upstream: str, downstream: str) -> str:
-        return f"{self.retrained(upstream, downstream)}__{self.name}__{upstream}-{downstream}"
+    def variant(self, upstream: str, downstream: str, upstream_variant: str | None = None) -> str:
+        return f"{self.retrained(upstream, downstream)}__{self.name}__{upstream_variant or upstream}-{downstream}"
 
     def adapt(self, library: Library, upstream: str, downstream: str, budget: int, *, seed: int = 0,
-              measure_episodes: int = 200, log=print, progress: bool = False) -> Adaptation:
+              upstream_variant: str | None = None, measure_episodes: int = 200, log=print, progress: bool = False) -> Adaptation:
+        """Adapt the pair; ``upstream_variant`` is an adapted upstream to chain from (sequences)."""
         domain = library.domain
-        ctx = AdaptContext(library, library.record(upstream), library.record(downstream), seed,
-                           Oracle(domain.oracle_embedding, seed=seed))
+        if upstream_variant is not None and self.retrains == "upstream":
+            raise RetreadError(f"{self.name} retrains the upstream option itself; it cannot start from the adapted {upstream_variant!r}")
+        ctx = AdaptContext(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
+                           Oracle(domain.oracle_embedding, seed=seed), upstream_variant)
         check_adjacent(ctx)
         retrained = self.retrained(upstream, downstream)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)
@@ -97,8 +101,9 @@ class Adapter(ABC):
                 f"a budget of {budget} steps cannot converge: training first collects {config.algo_kwargs.get('learning_starts', 100)} "
                 f"random steps and evaluates every {config.eval_every}; use --budget {minimum} or more"
             )
-        variant = self.variant(upstream, downstream)
-        parents = {name: library.entry(name).manifest["files"]["model.zip"] for name in (upstream, downstream)}
+        variant = self.variant(upstream, downstream, upstream_variant)
+        parents = {upstream: library.entry(upstream, upstream_variant).manifest["files"]["model.zip"],
+                   downstream: library.entry(downstream).manifest["files"]["model.zip"]}
         cached = self._cached(library, variant, parents, budget)
         if cached is not None:
             m = cached.manifest
@@ -110,8 +115,10 @@ class Adapter(ABC):
         result = train(self.job(ctx), config, run_dir, resume=(run_dir / "checkpoint" / "state.json").exists(), progress=progress, log=log)
         entry = publish(run_dir, library.root / "adapted" / variant, {
             "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
+            "upstream_variant": upstream_variant,
             "budget": budget, "parents": parents,
-            "command": f"retread adapt {upstream} {downstream} --method {self.name} --budget {budget} --seed {seed} --domain {domain.name}",
+            "command": f"retread adapt {upstream} {downstream} --method {self.name} --budget {budget} --seed {seed} --domain {domain.name}"
+                       + (f" --upstream-variant {upstream_variant}" if upstream_variant else ""),
         })
         after = self._pair_quality(ctx, library, upstream, downstream, variant, measure_episodes, seed)
         manifest = entry.manifest | {"before": before, "after": after}
@@ -136,20 +143,23 @@ class Adapter(ABC):
 
     def _pair_quality(self, ctx: AdaptContext, library: Library, upstream: str, downstream: str, variant: str | None,
                       episodes: int, seed: int) -> dict:
-        up_variant = variant if variant and self.retrains == "upstream" else None
+        up_variant = variant if variant and self.retrains == "upstream" else ctx.upstream_variant
         down_variant = variant if variant and self.retrains == "downstream" else None
         up_record, down_record = library.record(upstream, up_variant), library.record(downstream, down_variant)
         predicted = ctx.oracle.pair(up_record, down_record)
-        measured = measure_pair(library, (upstream, up_variant), (downstream, down_variant), episodes, seed + 777)
+        # an adapted upstream starts where it was trained to: its own origin set, not the stager
+        start = StatePool(up_record.origin.states) if up_variant and ctx.upstream_variant == up_variant else None
+        measured = measure_pair(library, (upstream, up_variant), (downstream, down_variant), episodes, seed + 777, start)
         return {"predicted": predicted.predicted_success, "verdict": predicted.verdict, "measured": measured}
 
 
-def measure_pair(library: Library, upstream: tuple[str, str | None], downstream: tuple[str, str | None], episodes: int, seed: int) -> dict:
-    """Run the pair from the upstream option's own origin ``episodes`` times: measured pair success."""
+def measure_pair(library: Library, upstream: tuple[str, str | None], downstream: tuple[str, str | None], episodes: int,
+                 seed: int, start=None) -> dict:
+    """Run the pair ``episodes`` times from ``start`` (default: the upstream's own origin): measured pair success."""
     if episodes <= 0:
         return rate_with_interval([])
     options = [(name, library.option(name, variant).policy) for name, variant in (upstream, downstream)]
-    return rate_with_interval([c.success for c in measure_chain(library.domain, options, episodes, seed)])
+    return rate_with_interval([c.success for c in measure_chain(library.domain, options, episodes, seed, start)])
 
 
 def check_adjacent(ctx: AdaptContext) -> None:

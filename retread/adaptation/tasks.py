@@ -37,6 +37,7 @@ class GoalPoseTask(OptionTask):
     def __init__(self, spec: OptionSpec, pose: PoseFn, goal_pos: np.ndarray, goal_quat: np.ndarray,
                  rotation_weight: float = 1.0, tolerance: float = RM_TOLERANCE):
         super().__init__(spec)
+        self.shaping_scale = 1.0  # paper eq. 2 uses tanh(d) of the raw pose distance
         self.pose, self.goal_pos, self.goal_quat = pose, np.asarray(goal_pos), np.asarray(goal_quat)
         self.w, self.tolerance = rotation_weight, tolerance
 
@@ -57,6 +58,7 @@ class SupportTask(OptionTask):
     def __init__(self, spec: OptionSpec, pose: PoseFn, embed: Embedding, competence: CompetenceModel,
                  good_pos: np.ndarray, good_quat: np.ndarray, rotation_weight: float = 1.0, min_competence: float = 0.9):
         super().__init__(spec)
+        self.shaping_scale = 1.0  # as the goal-pose task: tanh of the raw pose distance
         self.pose, self.embed, self.competence = pose, embed, competence
         self.index = PoseIndex(good_pos, good_quat, rotation_weight)
         self.min_competence = min_competence

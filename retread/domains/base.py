@@ -144,15 +144,25 @@ class Continue(StartDistribution):
 
 
 class OptionTask:
-    """The option's own task: shaping toward its object/target, success = TERM (paper eq. 1)."""
+    """The option's own task: shaping toward its object/target, success = TERM (paper eq. 1).
+
+    Reward per step: ``-scale * tanh(shaping_scale * d)^2 + progress_weight * (d_before - d)``,
+    plus TERM_BONUS on success; a constraint violation instead costs a whole horizon of the worst shaping.
+    """
 
     scale = 1.0
 
     def __init__(self, spec: OptionSpec):
         self.spec = spec
+        self.shaping_scale = spec.shaping_scale
+        self.progress_weight = spec.progress_weight
 
     def distance(self, features) -> float:
-        return float(self.spec.shaping_scale * self.spec.distance(features))
+        return float(self.spec.distance(features))
+
+    def reward(self, distance: float, previous_distance: float, success: bool) -> float:
+        shaped = -self.scale * math.tanh(self.shaping_scale * distance) ** 2
+        return shaped + self.progress_weight * (previous_distance - distance) + (TERM_BONUS if success else 0.0)
 
     def success(self, features) -> bool:
         return bool(self.spec.term(features))
@@ -226,6 +236,7 @@ class OptionEnv(gym.Env):
                 f"in {self.max_stage_tries} tries"
             )
         self._t = 0
+        self._distance = self.task.distance(self._layout.view(features))
         self.episode_start = EpisodeStart(features, self.sim.get_state())
         return self.sim.observation(), {"features": features, "init_holds": bool(self.option_spec.holds("init", self._layout.view(features)))}
 
@@ -247,7 +258,9 @@ class OptionEnv(gym.Env):
             # breaking a constraint must never pay better than carrying on.
             reward = -self.task.scale * self.horizon
         else:
-            reward = -self.task.scale * math.tanh(self.task.distance(view)) ** 2 + (TERM_BONUS if success else 0.0)
+            distance = self.task.distance(view)
+            reward = self.task.reward(distance, self._distance, success)
+            self._distance = distance
         terminated = success or violation is not None
         truncated = not terminated and self._t >= self.horizon
         info = {"is_success": success, "violation": violation, "features": features}

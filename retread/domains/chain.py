@@ -82,10 +82,11 @@ class ChainRunner:
         self.sim.close()
 
 
-def measure_chain(domain: Domain, options: Sequence[tuple[str, Policy]], episodes: int, seed: int) -> list[ChainOutcome]:
-    """``episodes`` runs of the chain, episode e seeded with ``seed + e``."""
+def measure_chain(domain: Domain, options: Sequence[tuple[str, Policy]], episodes: int, seed: int,
+                  start: StartDistribution | None = None) -> list[ChainOutcome]:
+    """``episodes`` runs of the chain from ``start`` (default: the first option's own origin), episode e seeded ``seed + e``."""
     runner = ChainRunner(domain, [name for name, _ in options])
     try:
-        return [runner.run(options, seed=seed + e) for e in range(episodes)]
+        return [runner.run(options, seed=seed + e, start=start) for e in range(episodes)]
     finally:
         runner.close()

@@ -145,6 +145,11 @@ OBS_NAMES = (
 OBS = {name: i for i, name in enumerate(OBS_NAMES)}
 
 
+# Relative vectors are observed in decimetres: centimetre precision then moves the
+# network's inputs by 0.1, not 0.01, which SAC picks up several times faster.
+REL_SCALE = 10.0
+
+
 def _obs_bounds():
     low = np.empty(len(OBS_NAMES), dtype=np.float32)
     high = np.empty(len(OBS_NAMES), dtype=np.float32)
@@ -153,8 +158,8 @@ def _obs_bounds():
             low[i], high[i] = -1.0, 1.0
         elif name in ("gripper", "held", "tipped"):
             low[i], high[i] = 0.0, 1.0
-        elif "-" in name:  # relative vectors
-            low[i], high[i] = -2.0, 2.0
+        elif "-" in name:  # relative vectors, in REL_SCALE units
+            low[i], high[i] = -2.0 * REL_SCALE, 2.0 * REL_SCALE
         else:  # absolute positions
             low[i], high[i] = -1.0, 1.0
     return low, high
@@ -315,9 +320,9 @@ class KinematicSimulator(Simulator):
                 px, py, pz, math.sin(psi), math.cos(psi), self.g,
                 cx, cy, cz, math.sin(2.0 * psic), math.cos(2.0 * psic),
                 math.sin(d), math.cos(d),
-                px - cx, py - cy, pz - cz,
+                REL_SCALE * (px - cx), REL_SCALE * (py - cy), REL_SCALE * (pz - cz),
                 tx, ty,
-                cx - tx, cy - ty, cz,
+                REL_SCALE * (cx - tx), REL_SCALE * (cy - ty), REL_SCALE * cz,
                 math.sin(e), math.cos(e), math.sin(2.0 * psit), math.cos(2.0 * psit),
                 1.0 if self.held else 0.0, 1.0 if self.tipped else 0.0, self.context,
             ],
@@ -454,6 +459,12 @@ def reach_init(f):
     return (v[GRASPED] < 0.5) & (v[GRIPPER] > 0.5) & (v[TIPPED] < 0.5) & (v[CUP_Z] < ON_TABLE)
 
 
+def reach_maintain(f):
+    """INIT without the gripper: closing it on the way is a mistake to undo, not a lost episode."""
+    v = _cols(f)
+    return (v[GRASPED] < 0.5) & (v[TIPPED] < 0.5) & (v[CUP_Z] < ON_TABLE)
+
+
 def near(f):
     return _near(_cols(f))
 
@@ -515,28 +526,31 @@ def place_distance(f):
     return (dx * dx + dy * dy + dz * dz) ** 0.5 + v[CUP_TARGET_YAW] / PI
 
 
-# metres -> the range where tanh has slope: 0.1 m of error costs tanh(0.5)^2 = 0.21 per step
-SHAPING_SCALE = 5.0
+# metres -> the range where tanh has slope: 0.1 m of error costs tanh(0.2)^2 = 0.04 per step
+SHAPING_SCALE = 2.0
+# potential-based progress: a full 2 cm step toward the goal earns 0.2
+PROGRESS_WEIGHT = 10.0
 
 SPECS = {
     "reach": OptionSpec(
-        "reach", ("cup",), init=reach_init, term=near, distance=reach_distance, horizon=60, shaping_scale=SHAPING_SCALE,
+        "reach", ("cup",), init=reach_init, term=near, distance=reach_distance, horizon=60, shaping_scale=SHAPING_SCALE, progress_weight=PROGRESS_WEIGHT,
+        maintain=reach_maintain,
         description="move the open gripper to the grasp point of the upright cup (yaw ignored)",
     ),
     "grasp": OptionSpec(
-        "grasp", ("cup",), init=near, term=grasp_term, distance=grasp_distance, horizon=30, shaping_scale=SHAPING_SCALE,
+        "grasp", ("cup",), init=near, term=grasp_term, distance=grasp_distance, horizon=30, shaping_scale=SHAPING_SCALE, progress_weight=PROGRESS_WEIGHT,
         maintain=grasp_maintain, description="close the fingers on the cup (yaw must match the handle)",
     ),
     "lift": OptionSpec(
-        "lift", ("cup",), init=holding, term=lifted, distance=lift_distance, horizon=30, shaping_scale=SHAPING_SCALE,
+        "lift", ("cup",), init=holding, term=lifted, distance=lift_distance, horizon=30, shaping_scale=SHAPING_SCALE, progress_weight=PROGRESS_WEIGHT,
         maintain=holding, description="raise the held cup to 0.10 m",
     ),
     "carry": OptionSpec(
-        "carry", ("cup", "target"), init=lifted, term=above_target, distance=carry_distance, horizon=60, shaping_scale=SHAPING_SCALE,
+        "carry", ("cup", "target"), init=lifted, term=above_target, distance=carry_distance, horizon=60, shaping_scale=SHAPING_SCALE, progress_weight=PROGRESS_WEIGHT,
         description="move the lifted cup over the target",
     ),
     "place": OptionSpec(
-        "place", ("cup", "target"), init=above_target, term=placed, distance=place_distance, horizon=40, shaping_scale=SHAPING_SCALE,
+        "place", ("cup", "target"), init=above_target, term=placed, distance=place_distance, horizon=40, shaping_scale=SHAPING_SCALE, progress_weight=PROGRESS_WEIGHT,
         maintain=place_maintain, description="set the cup down on the target slot, handle aligned, and let go",
     ),
 }  # fmt: skip

@@ -7,13 +7,12 @@ from typing import Callable
 
 import numpy as np
 
+from retread.adaptation.library import Library
+from retread.adaptation.selection import METHODS, Repair, repair
 from retread.errors import choose
 from retread.planning.executor import EpisodeReport, Executor
-from retread.adaptation.library import Library
 from retread.planning.predict import DEFAULT_DOMAIN, TaskPrediction, predict
 from retread.stats import rate_with_interval
-
-METHODS = ("none",)
 
 
 @dataclass
@@ -21,7 +20,9 @@ class RunReport:
     task: str
     domain: str
     method: str
-    prediction: TaskPrediction
+    independent: TaskPrediction  # before repair
+    prediction: TaskPrediction  # of what is executed (after repair)
+    repair: Repair = field(default_factory=Repair)
     episodes: list[EpisodeReport] = field(default_factory=list)
 
     @property
@@ -50,7 +51,10 @@ class RunReport:
             "task": self.task,
             "domain": self.domain,
             "method": self.method,
+            "independent_prediction": self.independent.to_dict(),
             "prediction": self.prediction.to_dict(),
+            "repair": {"variants": self.repair.variants, "reasons": self.repair.reasons,
+                       "adaptations": [a.to_dict() for a in self.repair.adaptations]},
             "measured": {
                 "task_success": self.success,
                 "first_pass_prefix": self.first_pass_prefix(),
@@ -70,14 +74,21 @@ def plan_and_execute(
     estimator: str = "competence",
     threshold: float = 0.8,
     max_replans: int = 2,
+    budget: int = 50_000,
     on_episode: Callable[[int, EpisodeReport], None] | None = None,
+    log: Callable[[str], None] = print,
 ) -> RunReport:
-    """Plan ``task``, predict it, repair it with ``method``, run ``episodes`` episodes and report."""
+    """Plan ``task``, predict it, repair what is not composable with ``method``, run ``episodes`` episodes, report.
+
+    Repairs reuse cached adaptations from the zoo; missing ones are trained within ``budget`` env steps each.
+    """
     choose("method", method, METHODS)
-    prediction = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed)
+    independent = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed)
     library = Library.of(domain)
+    fixes = repair(library, independent.pairs, method, budget, seed=seed, log=log)
+    prediction = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed, variants=fixes.variants) if fixes.variants else independent
     executor = Executor(library, task, prediction.variants, max_replans=max_replans)
-    report = RunReport(task, library.domain.name, method, prediction)
+    report = RunReport(task, library.domain.name, method, independent, prediction, fixes)
     try:
         for e in range(episodes):
             episode = executor.run_episode(seed + e)

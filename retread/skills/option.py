@@ -26,11 +26,14 @@ TERM_BONUS = 1000.0  # paper eq. 1: reward when TERM holds
 class OptionSpec:
     """A parameterised goal skill.
 
-    ``distance`` returns the distance that the paper's reward
-    ``-tanh(shaping_scale * dist)^2`` is computed from (``shaping_scale`` turns
-    metres into the range where tanh still has slope); the env adds
-    :data:`TERM_BONUS` when ``term`` holds. ``maintain`` defaults to ``init``
-    (the paper's goal skills).
+    ``distance`` returns the distance (metres) of the paper's reward
+    ``-tanh(shaping_scale * dist)^2`` (eq. 1; ``shaping_scale`` turns metres
+    into the range where tanh still has slope); the env adds
+    :data:`TERM_BONUS` when ``term`` holds. ``progress_weight`` adds the
+    potential-based term ``progress_weight * (dist_before - dist_after)``
+    (Ng et al. 1999), which leaves the optimal policy unchanged but gives a
+    signal at every distance, where tanh^2 is flat both far away and close in.
+    ``maintain`` defaults to ``init`` (the paper's goal skills).
     """
 
     name: str
@@ -42,6 +45,7 @@ class OptionSpec:
     maintain: Predicate | None = None
     description: str = ""
     shaping_scale: float = 1.0
+    progress_weight: float = 0.0
 
     def holds(self, condition: str, features: FeatureView) -> np.ndarray:
         predicate = {"init": self.init, "term": self.term, "maintain": self.maintain or self.init}[condition]

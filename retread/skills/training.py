@@ -186,7 +186,12 @@ class _Trainer:
         from stable_baselines3.common.monitor import Monitor
 
         cfg = self.config
-        env = Monitor(self.job.make_env("train"))
+        env = self.job.make_env("train")
+        if cfg.reward_scale != 1.0:
+            from gymnasium.wrappers import TransformReward
+
+            env = TransformReward(env, lambda r, scale=cfg.reward_scale: r * scale)
+        env = Monitor(env)
         has_checkpoint = (self.checkpoint_dir / "state.json").exists()
         if has_checkpoint and not resume:
             raise RetreadError(

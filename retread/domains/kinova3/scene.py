@@ -34,6 +34,8 @@ from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import TableArena
 from robosuite.models.objects import CylinderObject
 from robosuite.models.tasks import ManipulationTask
+from robosuite.robots import ROBOT_CLASS_MAPPING
+from robosuite.robots.fixed_base_robot import FixedBaseRobot
 from robosuite.utils import RandomizationError
 from robosuite.utils.placement_samplers import UniformRandomSampler
 
@@ -70,13 +72,41 @@ class SeparatedUniformSampler(UniformRandomSampler):
         raise RandomizationError(f"could not place objects {self.min_separation} m apart")
 
 
+class CachedLimitsRobot(FixedBaseRobot):
+    """Robosuite's ``FixedBaseRobot`` with its action limits cached per controller load.
+
+    Robosuite recomputes ``action_limits`` (array concatenations over all controller
+    parts) three times per 2 ms physics substep -- ``action_dim`` in two places of
+    ``_pre_action`` and one assert in ``control`` -- ~75 times per control step,
+    about 8 % of a step. The limits only change when the controllers are rebuilt.
+    """
+
+    _cached_limits = None
+
+    def _load_controller(self):
+        super()._load_controller()
+        self._cached_limits = None
+
+    @property
+    def action_limits(self):
+        if self._cached_limits is None:
+            self._cached_limits = super().action_limits
+        return self._cached_limits
+
+    @property
+    def action_dim(self):
+        return self.action_limits[0].shape[0]
+
+
 class Kinova3CupEnv(ManipulationEnv):
     """Table + Kinova3 (Robotiq 85 gripper, OSC_POSE at 20 Hz) + green cup + green target marker.
 
     ``context`` (-1 empty, 0 none, 1 full) is drawn per reset from :attr:`rng`
     and sets the cup mass. Robosuite's observables are not created unless
-    ``observables=True``: the simulator reads MuJoCo data directly, which is
-    faster than running ~20 observables at every 2 ms substep.
+    ``observables=True`` (they are updated at every 2 ms substep; the simulator
+    reads MuJoCo data directly once per step instead), and the robot's action
+    limits are cached (:class:`CachedLimitsRobot`) unless
+    ``cache_action_limits=False``.
     """
 
     def __init__(
@@ -85,12 +115,14 @@ class Kinova3CupEnv(ManipulationEnv):
         controller_configs=None,
         initialization_noise="default",
         observables: bool = False,
+        cache_action_limits: bool = True,
         seed=None,
         **kwargs,
     ):
         self.table_full_size = TABLE_FULL_SIZE
         self.table_offset = np.array(TABLE_OFFSET, dtype=np.float64)
         self.use_observables = observables
+        self.cache_action_limits = cache_action_limits
         self.context = 0
         self._cup_unit_inertia = None
         self.cup = None
@@ -122,6 +154,14 @@ class Kinova3CupEnv(ManipulationEnv):
         )
 
     # --- model ---------------------------------------------------------------
+
+    def _load_robots(self):
+        for idx, (name, config) in enumerate(zip(self.robot_names, self.robot_configs)):
+            cls = ROBOT_CLASS_MAPPING[name]
+            if self.cache_action_limits and cls is FixedBaseRobot:
+                cls = CachedLimitsRobot
+            self.robots[idx] = cls(robot_type=name, idn=idx, **config)
+            self.robots[idx].load_model()
 
     def _load_model(self):
         super()._load_model()

@@ -50,11 +50,13 @@ _BLAS_LIMITED = False
 
 
 def limit_blas_threads() -> None:
-    """One BLAS thread for this process.
+    """One BLAS thread for this process (threadpoolctl; process-wide, so opt-in).
 
-    The OSC controller inverts 7x7 matrices every 2 ms substep; with OpenBLAS
-    threads on, that runs ~10x slower (measured 11 vs 115 steps/s on 2 cores).
-    Process-wide (threadpoolctl), done once when the first simulator is built.
+    The OSC controller solves 7x7 systems every 2 ms substep. Measured on the
+    2-core dev machine this made no difference beyond noise (those matrices
+    stay below OpenBLAS's threading threshold; see
+    ``benchmarks/kinova3_env_speed.py``); it is offered for machines where
+    many env processes oversubscribe the cores.
     """
     global _BLAS_LIMITED
     if _BLAS_LIMITED:
@@ -81,7 +83,7 @@ class Kinova3Simulator(Simulator):
 
     layout = LAYOUT
 
-    def __init__(self, seed: int | None = None, *, limit_threads: bool = True, **env_kwargs):
+    def __init__(self, seed: int | None = None, *, limit_threads: bool = False, **env_kwargs):
         if limit_threads:
             limit_blas_threads()
         self.env = Kinova3CupEnv(seed=seed, **env_kwargs)
@@ -184,7 +186,7 @@ class Kinova3Simulator(Simulator):
 
     def observation(self) -> np.ndarray:
         self._refresh()
-        return self._cache["obs"]
+        return self._cache["obs"].copy()
 
     def features(self) -> np.ndarray:
         self._refresh()
@@ -292,7 +294,8 @@ class Kinova3Simulator(Simulator):
         """Current contacts as (geom, geom, distance) -- for debugging and tests."""
         m, d = self.m, self.d
         name = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g))  # noqa: E731
-        return [(name(c[0]), name(c[1]), float(dist)) for c, dist in zip(d.contact.geom[: d.ncon], d.contact.dist[: d.ncon])]
+        pairs, dists = d.contact.geom[: d.ncon], d.contact.dist[: d.ncon]
+        return [(name(a), name(b), float(dist)) for (a, b), dist in zip(pairs, dists)]
 
     def cup_penetration(self) -> float:
         """Deepest penetration (>= 0) between the cup and anything but the table; 0 if none."""
@@ -470,7 +473,8 @@ class Kinova3Simulator(Simulator):
         self.set_gripper(self.gripper_model.init_qpos, -1.0)
 
     def set_cup_pose(self, pos, quat) -> None:
-        self.d.qpos[self.cup_qpos] = np.concatenate([np.asarray(pos, dtype=np.float64), np.asarray(quat, dtype=np.float64)])
+        self.d.qpos[self.cup_qpos[:3]] = np.asarray(pos, dtype=np.float64)
+        self.d.qpos[self.cup_qpos[3:]] = np.asarray(quat, dtype=np.float64)
         self.d.qvel[self.cup_qvel] = 0.0
 
     def finish_staging(self) -> None:

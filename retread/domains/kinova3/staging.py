@@ -31,7 +31,7 @@ from retread.domains.kinova3.constants import (
     PLACEMENT_Y,
     TABLE_OFFSET,
 )
-from retread.domains.kinova3.options import LAYOUT
+from retread.domains.kinova3.options import LAYOUT, SPECS
 from retread.domains.kinova3.simulator import Kinova3Simulator
 
 HOLD_SETTLE_STEPS = 1
@@ -107,10 +107,16 @@ def stage_open_hand(sim: Kinova3Simulator, ee_pos, ee_mat) -> bool:
 
 
 def held_grasp(sim: Kinova3Simulator) -> dict:
-    """Finger angles and cup offset (grip-site frame) of a real top-down grasp; measured once per simulator."""
+    """Finger angles and cup offset (grip-site frame) of a real top-down grasp; measured once per simulator.
+
+    Measured in a fixed scene (seed 0, cup context "none" at the table centre), so every simulator
+    calibrates the same way whatever it was doing; the caller's scene is restored afterwards.
+    """
     if sim._held_grasp is not None:
         return sim._held_grasp
-    saved = sim.get_state()
+    saved, saved_rng = sim.get_state(), sim.env.rng
+    sim.new_scene(np.random.default_rng(0))
+    sim.env.set_context(0)
     table_z = _table_z(sim)
     cup_pos = np.array([*(TABLE_OFFSET[:2]), table_z + CUP_HALF_HEIGHT + 1e-4])
     sim.set_cup_pose(cup_pos, (1.0, 0.0, 0.0, 0.0))
@@ -125,6 +131,7 @@ def held_grasp(sim: Kinova3Simulator) -> dict:
         "ik_ok": ok,
     }
     sim.set_state(saved)
+    sim.env.rng = saved_rng
     if not grasp["grasped"]:
         raise RuntimeError("calibrating the Kinova3 grasp failed: the closed gripper did not hold the cup")
     sim._held_grasp = grasp
@@ -145,10 +152,15 @@ def stage_holding(sim: Kinova3Simulator, cup_pos, ee_mat, *, settle: int = HOLD_
     return ok
 
 
-def _redraw(sim, rng, draw: Callable[[], bool]) -> None:
-    """Call ``draw`` until it reports a clean state (or give up; OptionEnv checks INIT and retries)."""
+def _redraw(sim, option: str, draw: Callable[[], bool]) -> None:
+    """Call ``draw`` until it stages a clean state inside ``option``'s INIT.
+
+    After :data:`MAX_REDRAWS` it gives up and leaves the last draw: OptionEnv
+    checks INIT itself and starts a fresh scene.
+    """
+    init = SPECS[option].init
     for _ in range(MAX_REDRAWS):
-        if draw():
+        if draw() and bool(init(LAYOUT.view(sim.features()))) and not sim.violations():
             return
 
 
@@ -173,7 +185,7 @@ def reach_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
             return False  # would start inside or on top of the cup
         return stage_open_hand(sim, [*xy, z], gripper_down(rng.uniform(-np.pi / 2, np.pi / 2), *_tilt(rng, 30.0)))
 
-    _redraw(sim, rng, draw)
+    _redraw(sim, "reach", draw)
 
 
 # --- grasp -------------------------------------------------------------------------
@@ -187,13 +199,13 @@ def _grasp_pose(sim, rng, xy_radius, dz_range, max_tilt_deg, yaw_range):
 
 def grasp_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Open gripper straight over the cup at grasp height: xy within 6 mm, 0-1 cm high, yaw +-0.15 rad."""
-    _redraw(sim, rng, lambda: stage_open_hand(sim, *_grasp_pose(sim, rng, 0.006, (0.0, 0.01), 3.0, 0.15)))
+    _redraw(sim, "grasp", lambda: stage_open_hand(sim, *_grasp_pose(sim, rng, 0.006, (0.0, 0.01), 3.0, 0.15)))
 
 
 def grasp_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Anywhere in ``near``: xy within 1.8 cm, +-1.3 cm in height, yaw +-90 deg, tilted up to 20 deg."""
     xy, dz = 0.9 * NEAR_XY, 0.9 * NEAR_Z
-    _redraw(sim, rng, lambda: stage_open_hand(sim, *_grasp_pose(sim, rng, xy, (-dz, dz), 20.0, np.pi / 2)))
+    _redraw(sim, "grasp", lambda: stage_open_hand(sim, *_grasp_pose(sim, rng, xy, (-dz, dz), 20.0, np.pi / 2)))
 
 
 # --- cup in hand ---------------------------------------------------------------------
@@ -210,7 +222,7 @@ def _hold_at(sim, cup_xy, height, yaw, tilt=(0.0, 0.0)) -> bool:
 def lift_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Cup where the scene put it, standing on the table, grasped top-down (yaw +-0.15 rad)."""
     cup_xy = _cup_xy(sim)
-    _redraw(sim, rng, lambda: _hold_at(sim, cup_xy, 5e-4, rng.uniform(-0.15, 0.15)))
+    _redraw(sim, "lift", lambda: _hold_at(sim, cup_xy, 5e-4, rng.uniform(-0.15, 0.15)))
 
 
 def lift_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
@@ -222,37 +234,37 @@ def lift_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
         tilt = _tilt(rng, 10.0) if height > 0.01 else (0.0, 0.0)
         return _hold_at(sim, xy, height, rng.uniform(-np.pi / 2, np.pi / 2), tilt)
 
-    _redraw(sim, rng, draw)
+    _redraw(sim, "lift", draw)
 
 
 def carry_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Cup held straight above where the scene put it, bottom 12 +- 1 cm above the table."""
     cup_xy = _cup_xy(sim)
-    _redraw(sim, rng, lambda: _hold_at(sim, cup_xy + _disk(rng, 0.01), rng.uniform(0.11, 0.13), rng.uniform(-0.15, 0.15)))
+    yaw = lambda: rng.uniform(-0.15, 0.15)  # noqa: E731
+    _redraw(sim, "carry", lambda: _hold_at(sim, cup_xy + _disk(rng, 0.01), rng.uniform(0.11, 0.13), yaw()))
 
 
 def carry_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
-    """Cup held anywhere over the table, bottom 11-30 cm up, yaw +-90 deg, tilted up to 15 deg."""
+    """Cup held anywhere over the table, bottom 11-30 cm up, yaw +-90 deg, tilted up to 10 deg."""
 
     def draw():
         xy = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.3, 0.3)]) + np.asarray(TABLE_OFFSET[:2])
         return _hold_at(
-            sim, xy, rng.uniform(LIFT_HEIGHT + 0.01, 0.30), rng.uniform(-np.pi / 2, np.pi / 2), _tilt(rng, 15.0)
+            sim, xy, rng.uniform(LIFT_HEIGHT + 0.01, 0.30), rng.uniform(-np.pi / 2, np.pi / 2), _tilt(rng, 10.0)
         )
 
-    _redraw(sim, rng, draw)
+    _redraw(sim, "carry", draw)
 
 
 def place_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Cup held over the target (within 1.5 cm), bottom 12 +- 1 cm above the table."""
     target_xy = _target_xy(sim)
-    _redraw(
-        sim, rng, lambda: _hold_at(sim, target_xy + _disk(rng, 0.015), rng.uniform(0.11, 0.13), rng.uniform(-0.15, 0.15))
-    )
+    yaw = lambda: rng.uniform(-0.15, 0.15)  # noqa: E731
+    _redraw(sim, "place", lambda: _hold_at(sim, target_xy + _disk(rng, 0.015), rng.uniform(0.11, 0.13), yaw()))
 
 
 def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
-    """Cup held within 2.5 cm over the target, bottom 11-25 cm up, yaw +-90 deg, tilted up to 15 deg."""
+    """Cup held within 2.5 cm over the target, bottom 11-25 cm up, yaw +-90 deg, tilted up to 10 deg."""
     target_xy = _target_xy(sim)
 
     def draw():
@@ -261,10 +273,10 @@ def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
             target_xy + _disk(rng, CARRY_XY - 0.005),
             rng.uniform(LIFT_HEIGHT + 0.01, 0.25),
             rng.uniform(-np.pi / 2, np.pi / 2),
-            _tilt(rng, 15.0),
+            _tilt(rng, 10.0),
         )
 
-    _redraw(sim, rng, draw)
+    _redraw(sim, "place", draw)
 
 
 ORIGIN_STAGERS = {

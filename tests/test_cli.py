@@ -1,0 +1,64 @@
+"""The command line: bad input is one line and exit code 2; predict-only needs no simulator."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from retread.cli import main
+from retread.domains import get_domain
+
+KINEMATIC_ZOO = get_domain("kinematic").zoo_dir
+needs_zoo = pytest.mark.skipif(not (KINEMATIC_ZOO / "place" / "manifest.json").exists(), reason="kinematic zoo not trained")
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["predict", "pick_plce"], "did you mean 'pick_place'"),
+        (["predict", "pick_place", "--estimator", "coverge"], "did you mean 'coverage'"),
+        (["predict", "pick_place", "--domain", "kinematc"], "did you mean 'kinematic'"),
+        (["run", "pick_place", "--method", "orgin"], "did you mean"),
+        (["train", "rech"], "did you mean 'reach'"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(argv, fragment, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and fragment in err
+
+
+@needs_zoo
+def test_predict_json_is_deterministic(capsys):
+    assert main(["predict", "pick_place", "--json", "--seed", "4"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert main(["predict", "pick_place", "--json", "--seed", "4"]) == 0
+    assert json.loads(capsys.readouterr().out) == first
+    assert first["plan"] == ["reach(cup)", "grasp(cup)", "lift(cup)", "carry(cup, target)", "place(cup, target)"]
+    assert 0.0 <= first["interval"][0] <= first["predicted_success"] <= first["interval"][1] <= 1.0
+    assert {p["verdict"] for p in first["pairs"]} <= {"composable", "not composable", "unknown"}
+
+
+@needs_zoo
+def test_predict_constructs_no_simulator():
+    """Predict-only imports neither the simulators' physics nor the RL stack."""
+    code = (
+        "import sys; from retread.planning.predict import predict; predict('pick_place', 'kinematic'); "
+        "bad = [m for m in ('mujoco', 'robosuite', 'torch', 'stable_baselines3') if m in sys.modules]; "
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_missing_zoo_names_the_train_command(tmp_path, monkeypatch):
+    from retread.adaptation.library import Library
+    from retread.errors import RetreadError
+
+    domain = get_domain("kinematic")
+    library = Library(domain)
+    monkeypatch.setattr(Library, "root", property(lambda self: tmp_path))
+    with pytest.raises(RetreadError, match="retread train reach --domain kinematic"):
+        library.record("reach")

@@ -1,0 +1,564 @@
+"""Kinova3 pick-and-place domain: scene, simulator state, predicates, stagers, Gymnasium envs.
+
+One simulator per module (building one takes ~1 s); every test stages what it needs.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from retread.domains.base import Continue, StartDistribution
+from retread.domains.kinova3 import GYM_IDS, Kinova3Domain
+from retread.domains.kinova3 import options as opts
+from retread.domains.kinova3.constants import (
+    CUP_HALF_HEIGHT,
+    CUP_MASS,
+    CUP_RADIUS,
+    MIN_SEPARATION,
+    TABLE_OFFSET,
+)
+from retread.domains.kinova3.options import LAYOUT
+from retread.errors import RetreadError
+
+pytestmark = pytest.mark.robosuite
+
+OPTIONS = ("reach", "grasp", "lift", "carry", "place")
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def domain():
+    return Kinova3Domain()
+
+
+@pytest.fixture(scope="module")
+def sim(domain):
+    sim = domain.make_simulator(seed=0)
+    yield sim
+    sim.close()
+
+
+def view(features):
+    return LAYOUT.view(np.asarray(features, dtype=np.float64))
+
+
+def stage(domain, sim, option, rng, kind="origin"):
+    sim.new_scene(rng)
+    (domain.origin_stager if kind == "origin" else domain.probe_stager)(option)(sim, rng)
+    return sim.features()
+
+
+def scripted_action(option, features):
+    """A hand-written controller per option: shows each option is achievable from its origin."""
+    f = view(features)
+    ee, cup, target, table_z = f["ee_pos"], f["cup_pos"], f["target_pos"], float(f["table_z"])
+    a = np.zeros(7)
+    if option == "reach":
+        goal = cup.copy()
+        if np.linalg.norm(ee[:2] - cup[:2]) > 0.01:
+            goal[2] = max(ee[2], cup[2] + 0.12)
+        a[:3], a[6] = np.clip((goal - ee) / 0.05, -1, 1), -1.0
+    elif option == "grasp":
+        a[:3], a[6] = np.clip((cup - ee) / 0.05, -1, 1), 1.0
+    elif option == "lift":
+        a[2], a[6] = 0.5, 1.0
+    elif option == "carry":
+        goal = np.array([target[0], target[1], table_z + CUP_HALF_HEIGHT + opts.CARRY_HEIGHT])
+        a[:3], a[6] = np.clip((goal - cup) / 0.05, -1, 1), 1.0
+    elif option == "place":
+        goal = np.array([target[0], target[1], table_z + CUP_HALF_HEIGHT])
+        a[:3] = 0.6 * np.clip((goal - cup) / 0.05, -1, 1)
+        a[6] = -1.0 if cup[2] - goal[2] < 0.008 else 1.0  # a held cup hangs a few degrees tilted
+    return a
+
+
+# --- layout, scene, features ---------------------------------------------------------
+
+
+def test_feature_layout_is_exact():
+    assert LAYOUT.fields == (
+        ("ee_pos", 3),
+        ("ee_quat", 4),
+        ("gripper", 1),
+        ("cup_pos", 3),
+        ("cup_quat", 4),
+        ("target_pos", 3),
+        ("context", 1),
+        ("grasped", 1),
+        ("table_z", 1),
+    )
+    assert Kinova3Domain.layout is LAYOUT and Kinova3Domain.option_names == OPTIONS
+
+
+def test_scenes_place_cup_and_target_apart_and_draw_context(sim):
+    rng = np.random.default_rng(11)
+    contexts = set()
+    for _ in range(150):
+        sim.new_scene(rng)
+        f = view(sim.features())
+        assert np.linalg.norm(f["cup_pos"][:2] - f["target_pos"][:2]) >= MIN_SEPARATION - 1e-9
+        assert f["table_z"] == pytest.approx(TABLE_OFFSET[2])
+        assert f["cup_pos"][2] == pytest.approx(TABLE_OFFSET[2] + CUP_HALF_HEIGHT, abs=2e-3)
+        assert f["target_pos"][2] == pytest.approx(TABLE_OFFSET[2], abs=2e-3)
+        assert opts.cup_upright(f) and opts.cup_on_table(f)
+        assert sim.violations() == ()
+        context = int(f["context"])
+        contexts.add(context)
+        assert sim.m.body_mass[sim.cup_body] == pytest.approx(CUP_MASS[context])
+        assert sim.observation().shape == sim.observation_space.shape
+        assert sim.observation().dtype == np.float32
+    assert contexts == {-1, 0, 1}
+
+
+def test_new_scene_is_reproducible_from_the_rng(sim):
+    sim.new_scene(np.random.default_rng(5))
+    a = sim.features()
+    sim.new_scene(np.random.default_rng(6))
+    sim.new_scene(np.random.default_rng(5))
+    np.testing.assert_array_equal(a, sim.features())
+
+
+def test_feature_conventions(domain, sim):
+    rng = np.random.default_rng(12)
+    for option in OPTIONS:
+        f = view(stage(domain, sim, option, rng))
+        assert np.linalg.norm(f["ee_quat"]) == pytest.approx(1.0)
+        assert np.linalg.norm(f["cup_quat"]) == pytest.approx(1.0)
+        assert f["cup_quat"][0] >= 0.0
+        assert 0.0 <= f["gripper"] <= 1.0
+        assert f["grasped"] in (0.0, 1.0)
+        # ee_quat is (w, x, y, z) of the grip site: its rotation matrix is the site's
+        mat = np.empty(9)
+        import mujoco
+
+        mujoco.mju_quat2Mat(mat, f["ee_quat"])
+        np.testing.assert_allclose(mat, sim.d.site_xmat[sim.site_id], atol=1e-9)
+    f = view(stage(domain, sim, "reach", rng))
+    assert f["gripper"] > 0.95  # open
+    f = view(stage(domain, sim, "lift", rng))
+    assert 0.2 < f["gripper"] < 0.6  # closed on the 6 cm cup
+
+
+def test_grasped_feature_is_robosuites_grasp_check(domain, sim):
+    rng = np.random.default_rng(13)
+    seen = set()
+    for option in OPTIONS:
+        for kind in ("origin", "probe"):
+            for _ in range(4):
+                f = view(stage(domain, sim, option, rng, kind))
+                assert bool(f["grasped"]) == sim.robosuite_grasp()
+                seen.add(bool(f["grasped"]))
+                sim.step(np.r_[np.zeros(6), 1.0])  # and after a step
+                assert bool(view(sim.features())["grasped"]) == sim.robosuite_grasp()
+    assert seen == {True, False}
+
+
+# --- Gymnasium ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("option", OPTIONS)
+def test_gymnasium_env_checker(option):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(GYM_IDS[option])
+    try:
+        assert env.unwrapped.option_spec.name == option
+        check_env(env.unwrapped, skip_render_check=True)
+    finally:
+        env.close()
+
+
+def test_gymnasium_ids_and_unknown_id():
+    assert set(GYM_IDS.values()) == {
+        "retread/Kinova3PickPlace-Reach-v0",
+        "retread/Kinova3PickPlace-Grasp-v0",
+        "retread/Kinova3PickPlace-Lift-v0",
+        "retread/Kinova3PickPlace-Carry-v0",
+        "retread/Kinova3PickPlace-Place-v0",
+    }
+    assert all(env_id in gym.registry for env_id in GYM_IDS.values())
+    with pytest.raises(gym.error.NameNotFound, match="Did you mean: `Kinova3PickPlace-Reach`"):
+        gym.make("retread/Kinova3PickPlace-Reech-v0")
+
+
+def test_unknown_option_names_the_choices(domain):
+    with pytest.raises(RetreadError, match="did you mean 'reach'"):
+        domain.spec("reech")
+    with pytest.raises(RetreadError, match="choose from"):
+        domain.origin_stager("push")
+
+
+# --- predicates -------------------------------------------------------------------------
+
+
+def _jittered_batch(rows, rng, copies=40):
+    """Perturb real feature vectors around the predicate boundaries."""
+    base = np.repeat(np.asarray(rows), copies, axis=0)
+    out = base.copy()
+    n = len(out)
+    s = LAYOUT.slice
+    out[:, s("ee_pos")] += rng.normal(0, 0.01, (n, 3))
+    out[:, s("cup_pos")] += rng.normal(0, 0.01, (n, 3))
+    out[:, s("target_pos")][:, :2] += rng.normal(0, 0.01, (n, 2))
+    for field in ("ee_quat", "cup_quat"):
+        q = out[:, s(field)] + rng.normal(0, 0.05, (n, 4))
+        out[:, s(field)] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    out[:, s("gripper")] = np.clip(out[:, s("gripper")] + rng.normal(0, 0.1, (n, 1)), 0, 1)
+    flip = rng.uniform(size=n) < 0.1
+    out[flip, s("grasped")] = 1.0 - out[flip, s("grasped")]
+    return np.vstack([base, out])
+
+
+def _placed_rows(domain, sim, rng, n=10):
+    """Cup standing on the target, gripper open above it: the place TERM set."""
+    rows = []
+    for _ in range(n):
+        f = view(stage(domain, sim, "reach", rng)).array.copy()
+        cup = LAYOUT.slice("cup_pos")
+        f[cup][:2] = f[LAYOUT.slice("target_pos")][:2] + rng.uniform(-0.02, 0.02, 2)
+        rows.append(f)
+    return rows
+
+
+def test_term_implies_next_init_on_feature_batches(domain, sim):
+    rng = np.random.default_rng(14)
+    rows = []
+    for option in OPTIONS:
+        for kind in ("origin", "probe"):
+            rows += [stage(domain, sim, option, rng, kind) for _ in range(6)]
+    rows += _placed_rows(domain, sim, rng)
+    batch = _jittered_batch(rows, rng)
+    f = view(batch)
+    for i, option in enumerate(OPTIONS):
+        term = domain.spec(option).holds("term", f)
+        assert term.sum() >= 20, f"too few {option} TERM rows to test"
+        if i + 1 < len(OPTIONS):
+            nxt = domain.spec(OPTIONS[i + 1]).holds("init", f)
+            assert np.all(nxt[term]), f"TERM({option}) does not imply INIT({OPTIONS[i + 1]})"
+    # reach TERM is exactly grasp INIT, lift TERM carry INIT, carry TERM place INIT
+    for a, b in (("reach", "grasp"), ("lift", "carry"), ("carry", "place")):
+        np.testing.assert_array_equal(domain.spec(a).holds("term", f), domain.spec(b).holds("init", f))
+
+
+def test_predicates_are_vectorised(domain, sim):
+    rng = np.random.default_rng(15)
+    batch = _jittered_batch([stage(domain, sim, o, rng) for o in OPTIONS], rng, copies=10)
+    f = view(batch)
+    for option in OPTIONS:
+        spec = domain.spec(option)
+        for condition in ("init", "term", "maintain"):
+            whole = spec.holds(condition, f)
+            assert whole.shape == (len(batch),) and whole.dtype == bool
+            singles = np.array([bool(spec.holds(condition, view(row))) for row in batch])
+            np.testing.assert_array_equal(whole, singles)
+        dist = np.asarray(spec.distance(f))
+        assert dist.shape == (len(batch),) and np.all(dist >= 0)
+        np.testing.assert_allclose(dist[:5], [float(spec.distance(view(row))) for row in batch[:5]])
+
+
+def test_facts_match_predicates(domain, sim):
+    rng = np.random.default_rng(16)
+    rows = [stage(domain, sim, o, rng) for o in OPTIONS] + _placed_rows(domain, sim, rng, 3)
+    expected = {
+        "near": opts.near,
+        "holding": opts.holding,
+        "lifted": opts.lifted,
+        "above_target": opts.above_target,
+        "placed": opts.placed,
+    }
+    seen = {k: False for k in expected}
+    for row in rows:
+        facts = domain.facts(row)
+        assert set(facts) == set(expected)
+        for name, predicate in expected.items():
+            assert facts[name] == bool(predicate(view(row)))
+            seen[name] |= facts[name]
+    assert all(seen.values()), seen
+
+
+# --- physical chaining ---------------------------------------------------------------------
+
+
+def test_scripted_chain_reaches_each_next_init(domain, sim):
+    """Scripted reach -> grasp -> lift -> carry -> place: every TERM state reached satisfies the next INIT."""
+    envs = {o: domain.make_env(o, sim=sim) for o in OPTIONS}
+    successes = 0
+    for episode in range(2):
+        for i, option in enumerate(OPTIONS):
+            env = envs[option]
+            _, info = env.reset(seed=200 + episode) if i == 0 else env.reset(options={"start": Continue()})
+            assert info["init_holds"], f"{option} INIT fails after the previous TERM"
+            for _ in range(env.horizon):
+                _, _, terminated, truncated, info = env.step(scripted_action(option, sim.features()))
+                if terminated or truncated:
+                    break
+            assert info["is_success"], f"{option}: {info['violation']} after {info['steps']} steps"
+            if i + 1 < len(OPTIONS):
+                assert domain.spec(OPTIONS[i + 1]).holds("init", view(info["features"]))
+            successes += 1
+    assert successes == 2 * len(OPTIONS)
+
+
+# --- stagers ----------------------------------------------------------------------------------
+
+
+def _check_stager(domain, sim, option, kind, n, seed):
+    rng = np.random.default_rng(seed)
+    spec = domain.spec(option)
+    bad = []
+    for i in range(n):
+        f = stage(domain, sim, option, rng, kind)
+        violations = sim.violations()
+        if not spec.holds("init", view(f)) or violations:
+            bad.append((i, violations, dict(zip(LAYOUT.column_names, np.round(f, 3)))))
+    assert not bad, f"{option} {kind} stager: {len(bad)}/{n} states outside INIT, e.g. {bad[:2]}"
+
+
+# Staging costs ~1-5 ms (open hand) and ~10 ms (cup in hand: one settle step), so every origin
+# stager gets the issue's 1000 samples; probes get 200 here and 1000 in the slow test.
+
+
+@pytest.mark.parametrize("option", OPTIONS)
+def test_origin_stager_yields_init_states(domain, sim, option):
+    _check_stager(domain, sim, option, "origin", 1000, seed=100 + OPTIONS.index(option))
+
+
+@pytest.mark.parametrize("option", OPTIONS)
+def test_probe_stager_yields_init_states(domain, sim, option):
+    _check_stager(domain, sim, option, "probe", 200, seed=400 + OPTIONS.index(option))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("option", OPTIONS)
+def test_probe_stager_1000_samples(domain, sim, option):
+    _check_stager(domain, sim, option, "probe", 1000, seed=500 + OPTIONS.index(option))
+
+
+def test_probe_is_broader_than_origin(domain, sim):
+    """The probe sampler covers more of INIT than the origin sampler (here: ee positions / cup heights)."""
+    rng = np.random.default_rng(17)
+    for option, field in (("reach", "ee_pos"), ("grasp", "ee_pos"), ("carry", "cup_pos"), ("place", "cup_pos")):
+        origin = np.array([view(stage(domain, sim, option, rng))[field] for _ in range(12)])
+        probe = np.array([view(stage(domain, sim, option, rng, "probe"))[field] for _ in range(12)])
+        assert probe.std(axis=0).sum() > origin.std(axis=0).sum(), option
+
+
+# --- constraint violations ---------------------------------------------------------------------
+
+
+class _LowOverTable(StartDistribution):
+    """Open gripper 3 cm above the table, away from the cup."""
+
+    def stage(self, env, rng):
+        sim = env.sim
+        from retread.domains.kinova3.staging import gripper_down, stage_open_hand
+
+        cup = sim.features()[LAYOUT.slice("cup_pos")]
+        xy = np.array(TABLE_OFFSET[:2]) + np.array([0.0, -0.25 if cup[1] > 0 else 0.25])
+        stage_open_hand(sim, [xy[0], xy[1], TABLE_OFFSET[2] + 0.03], gripper_down())
+
+
+def test_driving_into_the_table_is_a_collision(domain, sim):
+    env = domain.make_env("reach", sim=sim, start=_LowOverTable())
+    env.reset(seed=1)
+    for _ in range(10):
+        _, _, terminated, truncated, info = env.step(np.array([0, 0, -1, 0, 0, 0, -1], dtype=np.float32))
+        if terminated:
+            break
+    assert terminated and not truncated
+    assert info["violation"] == "collision" and not info["is_success"]
+    assert any("table" in pair[0] + pair[1] for pair in sim.contacts())
+
+
+def test_tipped_cup_ends_the_episode(domain, sim):
+    env = domain.make_env("reach", sim=sim)
+    env.reset(seed=2)
+    f = view(sim.features())
+    lying = np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])  # 90 deg about x
+    sim.set_cup_pose([f["cup_pos"][0], f["cup_pos"][1], f["table_z"] + CUP_RADIUS + 1e-3], lying)
+    sim.finish_staging()
+    _, _, terminated, _, info = env.step(np.r_[np.zeros(6), -1.0].astype(np.float32))
+    assert terminated and info["violation"] == "cup_tipped" and not info["is_success"]
+
+
+def test_full_cup_may_tilt_less(domain, sim):
+    rng = np.random.default_rng(3)
+    tilt = np.radians(50)
+    quat = np.array([np.cos(tilt / 2), np.sin(tilt / 2), 0.0, 0.0])
+    for context, tipped in ((-1, False), (0, False), (1, True)):
+        sim.new_scene(rng)
+        sim.env.set_context(context)
+        f = view(sim.features())
+        sim.set_cup_pose([f["cup_pos"][0], f["cup_pos"][1], f["table_z"] + 0.1], quat)
+        sim.finish_staging()
+        assert ("cup_tipped" in sim.violations()) == tipped, context
+
+
+def test_cup_off_the_table_ends_the_episode(domain, sim):
+    env = domain.make_env("reach", sim=sim)
+    env.reset(seed=4)
+    sim.set_cup_pose([TABLE_OFFSET[0] + 0.4 + 0.45, 0.0, 0.05], [1.0, 0.0, 0.0, 0.0])  # on the floor, beyond the margin
+    sim.finish_staging()
+    _, _, terminated, _, info = env.step(np.r_[np.zeros(6), -1.0].astype(np.float32))
+    assert terminated and info["violation"] == "cup_off_table" and not info["is_success"]
+    # below the table top but within the xy margin is off the table too
+    env.reset(seed=4)
+    sim.set_cup_pose([TABLE_OFFSET[0] + 0.5, 0.0, 0.05], [1.0, 0.0, 0.0, 0.0])
+    sim.finish_staging()
+    assert "cup_off_table" in sim.violations()
+
+
+def test_fingers_on_the_cup_are_not_a_collision(domain, sim):
+    rng = np.random.default_rng(18)
+    for option in ("lift", "carry", "place"):
+        stage(domain, sim, option, rng)
+        assert view(sim.features())["grasped"] == 1.0
+        assert "collision" not in sim.violations()
+
+
+# --- state ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("option", OPTIONS)
+def test_restore_replays_the_same_trajectory(domain, sim, option):
+    rng = np.random.default_rng(20 + OPTIONS.index(option))
+    stage(domain, sim, option, rng)
+    for a in rng.uniform(-1, 1, (3, 7)):  # mid-motion: velocities, gripper command, controller goals set
+        sim.step(a)
+    state = sim.get_state()
+    start_features = sim.features()
+    actions = rng.uniform(-1, 1, (30, 7))
+    first = []
+    for a in actions:
+        sim.step(a)
+        first.append(np.r_[sim.features(), sim.observation()])
+    sim.new_scene(rng)  # scramble everything, including the target and the cup mass
+    sim.set_state(state)
+    np.testing.assert_allclose(sim.features(), start_features, atol=1e-9, rtol=0)
+    again = []
+    for a in actions:
+        sim.step(a)
+        again.append(np.r_[sim.features(), sim.observation()])
+    np.testing.assert_allclose(np.array(again), np.array(first), atol=1e-9, rtol=0)
+
+
+def test_state_restores_into_another_simulator(domain, sim):
+    rng = np.random.default_rng(21)
+    stage(domain, sim, "carry", rng)
+    state = sim.get_state()
+    actions = rng.uniform(-1, 1, (20, 7))
+    mine = []
+    for a in actions:
+        sim.step(a)
+        mine.append(sim.features())
+    other = domain.make_simulator(seed=99)
+    try:
+        other.set_state(state)
+        theirs = []
+        for a in actions:
+            other.step(a)
+            theirs.append(other.features())
+        # staging depends on the rng only, not on the simulator's history (grasp calibration included)
+        staged = {}
+        for name, s in (("fixture", sim), ("fresh", other)):
+            staged[name] = [stage(domain, s, option, np.random.default_rng(7)) for option in OPTIONS]
+    finally:
+        other.close()
+    np.testing.assert_allclose(np.array(theirs), np.array(mine), atol=1e-9, rtol=0)
+    np.testing.assert_array_equal(np.array(staged["fixture"]), np.array(staged["fresh"]))
+
+
+def test_state_carries_controller_and_scene(domain, sim):
+    rng = np.random.default_rng(22)
+    stage(domain, sim, "place", rng)
+    sim.step(np.array([0.3, -0.2, 0.1, 0.05, 0.0, 0.1, 1.0]))
+    state = sim.get_state()
+    goal, grip = sim.arm_controller.goal_pos.copy(), np.array(sim.gripper_model.current_action).copy()
+    target, context = sim.features()[LAYOUT.slice("target_pos")], sim.context
+    sim.new_scene(rng)
+    sim.set_state(state)
+    np.testing.assert_array_equal(sim.arm_controller.goal_pos, goal)
+    np.testing.assert_array_equal(np.broadcast_to(sim.gripper_model.current_action, (2,)), np.broadcast_to(grip, (2,)))
+    np.testing.assert_array_equal(sim.features()[LAYOUT.slice("target_pos")], target)
+    assert sim.context == context and sim.m.body_mass[sim.cup_body] == CUP_MASS[context]
+
+
+def test_set_state_rejects_foreign_states(sim):
+    state = sim.get_state()
+    other_model = state.copy()
+    other_model[2] += 1  # nq
+    with pytest.raises(ValueError, match="different MuJoCo model"):
+        sim.set_state(other_model)
+    other_signature = state.copy()
+    other_signature[7] += 1
+    with pytest.raises(ValueError, match="different MuJoCo model"):
+        sim.set_state(other_signature)
+    with pytest.raises(ValueError, match="not a Kinova3 simulator state"):
+        sim.set_state(np.zeros(40))
+    with pytest.raises(ValueError, match="truncated or corrupt"):
+        sim.set_state(state[:-3])
+    sim.set_state(state)  # the real one still restores
+
+
+# --- episodes ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("option", OPTIONS)
+def test_random_policy_smoke(domain, sim, option):
+    env = domain.make_env(option, sim=sim)
+    obs, info = env.reset(seed=7)
+    assert env.observation_space.contains(obs) and info["init_holds"]
+    rng = np.random.default_rng(7)
+    ends = 0
+    for _ in range(40):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
+        assert np.isfinite(reward)
+        if info["violation"] is None:
+            assert -1.0 <= reward <= 1000.0  # -tanh(dist)^2 (+ TERM bonus)
+        assert info["violation"] in (None, "maintenance", "collision", "cup_tipped", "cup_off_table")
+        if terminated or truncated:
+            ends += 1
+            assert {"start_state", "end_state", "start_features", "steps"} <= set(info)
+            env.reset(seed=int(rng.integers(1 << 30)))
+
+
+def test_episode_start_state_restores_to_the_start_features(domain, sim):
+    env = domain.make_env("lift", sim=sim)
+    env.reset(seed=8)
+    start = env.episode_start
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    sim.set_state(start.state)
+    np.testing.assert_array_equal(sim.features(), start.features)
+
+
+# --- logging ---------------------------------------------------------------------------------------
+
+
+def test_import_and_reset_print_nothing():
+    code = (
+        "import numpy as np\n"
+        "from retread.domains.kinova3 import Kinova3Domain\n"
+        "env = Kinova3Domain().make_env('grasp')\n"
+        "env.reset(seed=0)\n"
+        "env.step(np.zeros(7, dtype=np.float32))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == "" and out.stderr == ""
+
+
+def test_building_and_resetting_in_process_prints_nothing(domain, capfd):
+    env = domain.make_env("lift")
+    env.reset(seed=0)
+    env.step(np.zeros(7, dtype=np.float32))
+    env.close()
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""

@@ -14,7 +14,10 @@ import numpy as np
 import pytest
 
 from retread.domains.base import Continue, StartDistribution
-from retread.domains.kinova3 import GYM_IDS, Kinova3Domain
+from retread.domains import env_id
+from retread.domains.kinova3 import Kinova3Domain
+
+GYM_IDS = {option: env_id("kinova3", option) for option in Kinova3Domain.option_names}
 from retread.domains.kinova3 import options as opts
 from retread.domains.kinova3.constants import (
     CUP_HALF_HEIGHT,

@@ -147,7 +147,9 @@ class OptionTask:
     """The option's own task: shaping toward its object/target, success = TERM (paper eq. 1).
 
     Reward per step: ``-scale * tanh(shaping_scale * d)^2 + progress_weight * (d_before - d)``,
-    plus TERM_BONUS on success; a constraint violation instead costs a whole horizon of the worst shaping.
+    plus TERM_BONUS on success. A step that breaks a constraint also pays the shaping of standing still
+    where it is for the rest of the horizon: ending an episode that way is never better than carrying
+    on, and near the goal the lost TERM bonus, not fear of a huge penalty, is what teaches care.
     """
 
     scale = 1.0
@@ -160,9 +162,10 @@ class OptionTask:
     def distance(self, features) -> float:
         return float(self.spec.distance(features))
 
-    def reward(self, distance: float, previous_distance: float, success: bool) -> float:
+    def reward(self, distance: float, previous_distance: float, success: bool, steps_forfeited: int = 0) -> float:
         shaped = -self.scale * math.tanh(self.shaping_scale * distance) ** 2
-        return shaped + self.progress_weight * (previous_distance - distance) + (TERM_BONUS if success else 0.0)
+        progress = self.progress_weight * (previous_distance - distance)
+        return shaped * (1 + steps_forfeited) + progress + (TERM_BONUS if success else 0.0)
 
     def success(self, features) -> bool:
         return bool(self.spec.term(features))
@@ -253,14 +256,10 @@ class OptionEnv(gym.Env):
         elif not success and not self.option_spec.holds("maintain", view):
             violation = "maintenance"
         success = success and violation is None
-        if violation is not None:
-            # As bad as the worst shaping for a whole horizon: ending an episode by
-            # breaking a constraint must never pay better than carrying on.
-            reward = -self.task.scale * self.horizon
-        else:
-            distance = self.task.distance(view)
-            reward = self.task.reward(distance, self._distance, success)
-            self._distance = distance
+        distance = self.task.distance(view)
+        forfeited = max(0, self.horizon - self._t) if violation is not None else 0
+        reward = self.task.reward(distance, self._distance, success, forfeited)
+        self._distance = distance
         terminated = success or violation is not None
         truncated = not terminated and self._t >= self.horizon
         info = {"is_success": success, "violation": violation, "features": features}

@@ -16,7 +16,7 @@ World (metres, radians; table top at z = 0, table x, y in [-0.4, 0.4])
 * A target slot on the table at ``t`` (z = 0) with yaw ``psi_t``; a placed cup
   must match it modulo pi.
 * Grasping: when ``g`` drops below 0.3 with the fingers around the cup
-  (horizontal distance from ``p`` to the cup axis < 0.015 and
+  (horizontal distance from ``p`` to the cup axis < 0.025 and
   ``p_z - c_z`` in [0.02, 0.07]) the cup becomes held if the yaw is aligned
   (``|wrap_pi(psi - psi_c)| < 0.25``); otherwise the fingers hit the handle and
   knock the cup over (``cup_tipped``). A held cup moves rigidly with the
@@ -78,7 +78,7 @@ CUP_HEIGHT = 0.09
 GRASP_CLOSE = 0.3  # fingers close on the cup when g drops below this
 RELEASE_OPEN = 0.5  # a held cup is released when g rises above this
 CLOSED = 0.5  # g below this counts as a closed gripper (pushes things)
-GRASP_RADIUS = 0.015
+GRASP_RADIUS = 0.025
 GRASP_DZ = (0.02, 0.07)
 GRASP_YAW_TOL = 0.25
 PUSH_RADIUS = 0.045
@@ -87,14 +87,15 @@ TABLE_CONTACT_Z = 0.01
 SAFE_DROP = 0.03
 ON_TABLE = 0.005  # cup_z below this: on the table
 LIFTED = 0.10
-NEAR_RADIUS = 0.012
-NEAR_DZ = (0.03, 0.06)
+NEAR_RADIUS = 0.02
+NEAR_DZ = (0.025, 0.065)
+GRIPPER_SHAPING = 0.05  # a closed gripper counts like 5 cm of distance in reach's shaping
 GRASP_HEIGHT = 0.045  # where reach/grasp aim above the cup bottom
 CARRY_HEIGHT = 0.15
-ABOVE_TARGET = 0.02
-PLACED_RADIUS = 0.03
+ABOVE_TARGET = 0.03
+PLACED_RADIUS = 0.04
 PLACE_YAW_TOL = 0.25
-PLACE_CORRIDOR = 0.06
+PLACE_CORRIDOR = 0.08
 TARGET_HALF = 0.35  # targets keep the cup fully on the table
 CUP_SCENE_HALF = 0.25
 MIN_CUP_TARGET = 0.15
@@ -470,7 +471,9 @@ def near(f):
 
 
 def reach_distance(f):
-    return _ee_to_grasp_point(_cols(f))
+    """To the grasp point, plus how far the gripper is from open (TERM needs it open)."""
+    v = _cols(f)
+    return _ee_to_grasp_point(v) + GRIPPER_SHAPING * (1.0 - v[GRIPPER])
 
 
 def grasp_term(f):

@@ -29,6 +29,7 @@ class TrainConfig:
     result_episodes: int = 1_000  # rollouts of the converged policy that form the result set
     probe_episodes: int = 1_000  # rollouts from the broad INIT sampler, for the competence model
     torch_threads: int = 1
+    n_envs: int = 1  # envs stepped per update: cheap simulators trade samples for wall time
     # SAC's reward-scale hyperparameter (Haarnoja et al. 2018): the learner sees reward * reward_scale.
     # The option's reward itself (paper eq. 1, +1000 at TERM) is unchanged and so is what counts as success.
     reward_scale: float = 1.0

@@ -183,15 +183,10 @@ class _Trainer:
 
     # --- the run -----------------------------------------------------------------
     def run(self, resume: bool) -> TrainResult:
-        from stable_baselines3.common.monitor import Monitor
+        from stable_baselines3.common.vec_env import DummyVecEnv
 
         cfg = self.config
-        env = self.job.make_env("train")
-        if cfg.reward_scale != 1.0:
-            from gymnasium.wrappers import TransformReward
-
-            env = TransformReward(env, lambda r, scale=cfg.reward_scale: r * scale)
-        env = Monitor(env)
+        env = DummyVecEnv([self._train_env] * cfg.n_envs)
         has_checkpoint = (self.checkpoint_dir / "state.json").exists()
         if has_checkpoint and not resume:
             raise RetreadError(
@@ -221,6 +216,15 @@ class _Trainer:
             self._learn(model, remaining)
             self.save_checkpoint(model)
         return self.finish(model)
+
+    def _train_env(self):
+        from gymnasium.wrappers import TransformReward
+        from stable_baselines3.common.monitor import Monitor
+
+        env = self.job.make_env("train")
+        if self.config.reward_scale != 1.0:
+            env = TransformReward(env, lambda r, scale=self.config.reward_scale: r * scale)
+        return Monitor(env)
 
     def _new_model(self, env):
         cfg = self.config
@@ -319,13 +323,13 @@ class _Trainer:
 def _rng_state(model) -> dict:
     import torch
 
-    env = model.get_env().envs[0].unwrapped
+    envs = [e.unwrapped for e in model.get_env().envs]
     return {
         "python": repr(random.getstate()),
         "numpy": np.random.get_state()[1].tolist(),
         "numpy_pos": int(np.random.get_state()[2]),
         "torch": torch.get_rng_state().tolist(),
-        "env": env.rng_state(),
+        "envs": [env.rng_state() for env in envs],
     }
 
 
@@ -337,7 +341,8 @@ def _set_rng_state(model, state: dict) -> None:
     random.setstate(ast.literal_eval(state["python"]))
     np.random.set_state(("MT19937", np.array(state["numpy"], dtype=np.uint32), state["numpy_pos"], 0, 0.0))
     torch.set_rng_state(torch.tensor(state["torch"], dtype=torch.uint8))
-    model.get_env().envs[0].unwrapped.set_rng_state(state["env"])
+    for env, env_state in zip(model.get_env().envs, state["envs"]):
+        env.unwrapped.set_rng_state(env_state)
 
 
 def train(

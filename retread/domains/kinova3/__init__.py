@@ -2,8 +2,9 @@
 
 Importing this package is cheap: the option predicates are pure numpy and
 robosuite/MuJoCo are loaded only when a simulator is built
-(:meth:`Kinova3Domain.make_simulator`). Importing it also registers the
-Gymnasium ids ``retread/Kinova3PickPlace-{Reach,Grasp,Lift,Carry,Place}-v0``.
+(:meth:`Kinova3Domain.make_simulator`). The Gymnasium ids
+``retread/Kinova3PickPlace-{Reach,Grasp,Lift,Carry,Place}-v0`` are registered
+by :mod:`retread.domains`.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from retread.domains.kinova3.options import facts as _facts
 from retread.errors import choose
 from retread.skills.option import OptionSpec
 
-__all__ = ["Kinova3Domain", "GYM_IDS", "register_gym_envs"]
+__all__ = ["Kinova3Domain"]
 
 
 class Kinova3Domain(Domain):
@@ -47,28 +48,26 @@ class Kinova3Domain(Domain):
     def facts(self, features: np.ndarray) -> dict[str, bool]:
         return _facts(features)
 
+    def oracle_embedding(self, features) -> np.ndarray:
+        """Gripper relative to the cup, cup relative to target and table, hand orientation, grip state."""
+        ee, cup, target = (np.atleast_2d(features[k]) for k in ("ee_pos", "cup_pos", "target_pos"))
+        table_z = np.atleast_1d(features["table_z"])
+        cup_up = np.atleast_2d(features["cup_quat"])
+        return np.column_stack([
+            ee - cup, np.atleast_2d(features["ee_quat"]), np.atleast_1d(features["gripper"]),
+            np.atleast_1d(features["grasped"]), cup[:, 2] - table_z, (cup - target)[:, :2],
+            cup_up[:, 0], np.atleast_1d(features["context"]),
+        ])  # fmt: skip
 
-# --- Gymnasium -------------------------------------------------------------------
-
-GYM_IDS = {option: f"retread/Kinova3PickPlace-{option.capitalize()}-v0" for option in OPTION_NAMES}
-
-
-def make_gym_env(option: str, **kwargs):
-    """Gymnasium entry point: the option's :class:`~retread.domains.base.OptionEnv` (own-origin starts)."""
-    return Kinova3Domain().make_env(option, **kwargs)
-
-
-def register_gym_envs() -> None:
-    import gymnasium as gym
-
-    for option, env_id in GYM_IDS.items():
-        if env_id not in gym.registry:
-            gym.register(
-                id=env_id,
-                entry_point="retread.domains.kinova3:make_gym_env",
-                kwargs={"option": option},
-                disable_env_checker=False,
-            )
-
-
-register_gym_envs()
+    def start_pose(self, option: str, features) -> tuple[np.ndarray, np.ndarray]:
+        """reach: the absolute hand pose (as the paper); grasp/lift: the hand relative to the cup;
+        carry: the cup's position above the table; place: the cup relative to the target."""
+        choose("option", option, self.option_names)
+        ee, cup, quat = (np.atleast_2d(features[k]) for k in ("ee_pos", "cup_pos", "ee_quat"))
+        if option == "reach":
+            return ee, quat
+        if option == "carry":
+            return cup - np.column_stack([np.zeros((len(cup), 2)), np.atleast_1d(features["table_z"])]), quat
+        if option == "place":
+            return cup - np.atleast_2d(features["target_pos"]), quat
+        return ee - cup, quat

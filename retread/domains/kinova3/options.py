@@ -152,6 +152,11 @@ def reach_init(f):
     return ~grasped(f) & gripper_open(f) & cup_upright(f) & cup_on_table(f)
 
 
+def reach_maintain(f):
+    """INIT without the gripper: closing it on the way is a mistake to undo, not a lost episode."""
+    return ~grasped(f) & cup_upright(f) & cup_on_table(f)
+
+
 def grasp_maintain(f):
     """Closing the gripper breaks ``near`` (gripper no longer open): stay around the cup instead."""
     h, dz = ee_to_grasp(f)
@@ -180,6 +185,20 @@ def ee_to_grasp_distance(f):
     return np.linalg.norm(f["ee_pos"] - grasp_point(f), axis=-1)
 
 
+#: in reach's shaping a closed gripper counts like 5 cm, a horizontal one like 10 cm (TERM needs open, pointing down)
+GRIPPER_SHAPING = 0.05
+TILT_SHAPING = 0.10
+
+
+def reach_distance(f):
+    """To the grasp point, plus how far the gripper is from open and from pointing down."""
+    return (
+        ee_to_grasp_distance(f)
+        + GRIPPER_SHAPING * np.clip(1.0 - f["gripper"], 0.0, 1.0)
+        + TILT_SHAPING * (1.0 - np.clip(ee_down_cos(f), 0.0, 1.0))
+    )
+
+
 def lift_distance(f):
     return np.maximum(LIFT_HEIGHT - cup_height(f), 0.0)
 
@@ -204,14 +223,22 @@ def place_distance(f):
     return np.linalg.norm(f["cup_pos"] - place_point(f), axis=-1)
 
 
+# Reward shaping (see OptionSpec): tanh(2 d)^2 keeps slope out to ~0.5 m; a potential-based
+# progress term of 10 per metre rewards every step toward the goal.
+SHAPING_SCALE = 2.0
+PROGRESS_WEIGHT = 10.0
+
 SPECS: dict[str, OptionSpec] = {
     "reach": OptionSpec(
         name="reach",
         params=("cup",),
         init=reach_init,
         term=near,
-        distance=ee_to_grasp_distance,
+        distance=reach_distance,
         horizon=150,
+        shaping_scale=SHAPING_SCALE,
+        progress_weight=PROGRESS_WEIGHT,
+        maintain=reach_maintain,
         description="move the open gripper, pointing down, around the standing cup at grasp height",
     ),
     "grasp": OptionSpec(
@@ -221,6 +248,8 @@ SPECS: dict[str, OptionSpec] = {
         term=grasped_on_table,
         distance=ee_to_grasp_distance,
         horizon=100,
+        shaping_scale=SHAPING_SCALE,
+        progress_weight=PROGRESS_WEIGHT,
         maintain=grasp_maintain,
         description="close the gripper on the cup without moving it off the table",
     ),
@@ -231,6 +260,8 @@ SPECS: dict[str, OptionSpec] = {
         term=lifted,
         distance=lift_distance,
         horizon=100,
+        shaping_scale=SHAPING_SCALE,
+        progress_weight=PROGRESS_WEIGHT,
         maintain=lift_maintain,
         description=f"raise the held cup until its bottom is {LIFT_HEIGHT:.2f} m above the table",
     ),
@@ -241,6 +272,8 @@ SPECS: dict[str, OptionSpec] = {
         term=above_target,
         distance=carry_distance,
         horizon=200,
+        shaping_scale=SHAPING_SCALE,
+        progress_weight=PROGRESS_WEIGHT,
         description=f"carry the lifted cup until it is within {CARRY_XY:.2f} m above the target",
     ),
     "place": OptionSpec(
@@ -250,6 +283,8 @@ SPECS: dict[str, OptionSpec] = {
         term=placed,
         distance=place_distance,
         horizon=150,
+        shaping_scale=SHAPING_SCALE,
+        progress_weight=PROGRESS_WEIGHT,
         maintain=place_maintain,
         description=f"set the cup down upright within {PLACE_XY:.2f} m of the target and let go",
     ),

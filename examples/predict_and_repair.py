@@ -1,0 +1,41 @@
+"""Predict, repair and execute pick_place on the kinematic domain, top to bottom.
+
+    .venv/bin/python examples/predict_and_repair.py
+
+1. plan the task with GTPyhop;
+2. ask the oracle, without running anything, which adjacent options compose;
+3. measure what the independent options really do as a pair;
+4. repair the worst pair with the paper's Origin method (cached in the zoo after the first run);
+5. measure again.
+"""
+
+from retread.adaptation.adapters import get_adapter, measure_pair
+from retread.adaptation.library import Library
+from retread.planning.predict import predict
+
+DOMAIN = "kinematic"
+BUDGET = 60_000  # env steps the retraining may use; a cached adaptation costs none
+EPISODES = 200
+
+# 1-2. plan and predict: no simulator is built here
+prediction = predict("pick_place", DOMAIN)
+print("plan:", " -> ".join(str(step) for step in prediction.plan))
+for pair in prediction.pairs:
+    estimates = ", ".join(f"{name} {e.predicted_success:.0%}" for name, e in pair.estimates.items())
+    print(f"  {pair.upstream:>5} -> {pair.downstream:<5} {pair.verdict:>14}   ({estimates})")
+print(f"predicted sequence success: {prediction.sequence.success:.1%} "
+      f"[{prediction.sequence.low:.1%}, {prediction.sequence.high:.1%}]")
+
+# 3. measure the pair the oracle likes least
+library = Library.of(DOMAIN)
+worst = min(prediction.pairs, key=lambda p: p.predicted_success)
+before = measure_pair(library, (worst.upstream, None), (worst.downstream, None), EPISODES, seed=1)
+print(f"\n{worst.upstream} -> {worst.downstream}: predicted {worst.predicted_success:.0%}, measured {before['rate']:.0%}")
+
+# 4. repair it: train a new downstream option from where the upstream one really ends
+adaptation = get_adapter("origin").adapt(library, worst.upstream, worst.downstream, BUDGET, measure_episodes=0)
+print(f"origin adaptation: {adaptation.samples} samples, converged={adaptation.converged}, cached={adaptation.cached}")
+
+# 5. measure the repaired pair
+after = measure_pair(library, (worst.upstream, None), (worst.downstream, adaptation.variant), EPISODES, seed=1)
+print(f"after repair: measured {after['rate']:.0%} [{after['low']:.0%}, {after['high']:.0%}]")

@@ -53,12 +53,10 @@ def test_predict_constructs_no_simulator():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def test_missing_zoo_names_the_train_command(tmp_path, monkeypatch):
+def test_missing_zoo_names_the_train_command(tmp_path):
     from retread.adaptation.library import Library
     from retread.errors import RetreadError
 
-    domain = get_domain("kinematic")
-    library = Library(domain)
-    monkeypatch.setattr(Library, "root", property(lambda self: tmp_path))
+    library = Library.of("kinematic", zoo=tmp_path)
     with pytest.raises(RetreadError, match="retread train reach --domain kinematic"):
         library.record("reach")

@@ -16,15 +16,18 @@ from retread.skills.zoo import ZooEntry, list_entries, read_entry
 
 @dataclass
 class Library:
+    """A domain's zoo: ``root`` defaults to the shipped ``retread/zoo/<domain>``."""
+
     domain: Domain
+    zoo: Path | None = None
 
     @classmethod
-    def of(cls, domain: str | Domain) -> "Library":
-        return cls(get_domain(domain) if isinstance(domain, str) else domain)
+    def of(cls, domain: str | Domain, zoo: Path | None = None) -> "Library":
+        return cls(get_domain(domain) if isinstance(domain, str) else domain, zoo)
 
     @property
     def root(self) -> Path:
-        return self.domain.zoo_dir
+        return Path(self.zoo) if self.zoo is not None else self.domain.zoo_dir
 
     def entry_path(self, option: str, variant: str | None = None) -> Path:
         return self.root / option if variant is None else self.root / "adapted" / variant

@@ -2,7 +2,7 @@
 # `default` applies to every option; an option's block overrides it key by key.
 default:
   algo: SAC
-  total_steps: 60000
+  total_steps: 150000
   seed: 0
   eval_every: 4000
   eval_episodes: 50

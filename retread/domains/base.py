@@ -15,11 +15,12 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
 
+from retread.errors import choose
 from retread.skills.features import FeatureLayout
 from retread.skills.option import TERM_BONUS, OptionSpec
 
@@ -295,13 +296,24 @@ class Domain(ABC):
     def make_simulator(self, seed: int | None = None) -> Simulator: ...
 
     @abstractmethod
-    def spec(self, option: str) -> OptionSpec: ...
+    def option_specs(self) -> Mapping[str, OptionSpec]: ...
 
     @abstractmethod
-    def origin_stager(self, option: str) -> Stager: ...
+    def origin_stagers(self) -> Mapping[str, Stager]:
+        """Per option, how an independent trainer stages its start states (the origin sampler)."""
 
     @abstractmethod
-    def probe_stager(self, option: str) -> Stager: ...
+    def probe_stagers(self) -> Mapping[str, Stager]:
+        """Per option, a broad sampler over INIT, to probe where a policy is competent."""
+
+    def spec(self, option: str) -> OptionSpec:
+        return self.option_specs()[choose("option", option, self.option_names)]
+
+    def origin_stager(self, option: str) -> Stager:
+        return self.origin_stagers()[choose("option", option, self.option_names)]
+
+    def probe_stager(self, option: str) -> Stager:
+        return self.probe_stagers()[choose("option", option, self.option_names)]
 
     @abstractmethod
     def facts(self, features: np.ndarray) -> dict[str, bool]:

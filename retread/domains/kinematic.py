@@ -679,14 +679,14 @@ class KinematicDomain(Domain):
     def make_simulator(self, seed: int | None = None) -> KinematicSimulator:
         return KinematicSimulator(seed)
 
-    def spec(self, option: str) -> OptionSpec:
-        return SPECS[choose("option", option, self.option_names)]
+    def option_specs(self) -> dict[str, OptionSpec]:
+        return SPECS
 
-    def origin_stager(self, option: str) -> Stager:
-        return ORIGIN_STAGERS[choose("option", option, self.option_names)]
+    def origin_stagers(self) -> dict[str, Stager]:
+        return ORIGIN_STAGERS
 
-    def probe_stager(self, option: str) -> Stager:
-        return PROBE_STAGERS[choose("option", option, self.option_names)]
+    def probe_stagers(self) -> dict[str, Stager]:
+        return PROBE_STAGERS
 
     def oracle_embedding(self, features: FeatureView) -> np.ndarray:
         """States relative to the objects: where the cup and target are on the table does not matter."""

@@ -146,7 +146,12 @@ class _Trainer:
     def load_checkpoint(self, env):
         state = json.loads((self.checkpoint_dir / "state.json").read_text())
         model = load_model(self.checkpoint_dir / "model.zip", self.config.algo, env=env)
-        model.load_replay_buffer(self.checkpoint_dir / "replay.pkl")
+        replay = self.checkpoint_dir / "replay.pkl"
+        if replay.exists():
+            model.load_replay_buffer(replay)
+        else:
+            # checkpoints carried between machines travel without their (large) replay buffer
+            self.log(f"[{self.job.option}] {replay} is missing: resuming the policy with an empty replay buffer")
         self.recorder.load(SampleSet.load(self.checkpoint_dir / "origin.npz", kind="origin"))
         self.state = state
         _set_rng_state(model, state["rng"])

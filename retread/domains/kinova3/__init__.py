@@ -32,18 +32,18 @@ class Kinova3Domain(Domain):
 
         return Kinova3Simulator(seed=seed)
 
-    def spec(self, option: str) -> OptionSpec:
-        return SPECS[choose("option", option, self.option_names)]
+    def option_specs(self) -> dict[str, OptionSpec]:
+        return SPECS
 
-    def origin_stager(self, option: str) -> Stager:
-        from retread.domains.kinova3.staging import ORIGIN_STAGERS
+    def origin_stagers(self) -> dict[str, Stager]:
+        from retread.domains.kinova3.staging import ORIGIN_STAGERS  # loads robosuite
 
-        return ORIGIN_STAGERS[choose("option", option, self.option_names)]
+        return ORIGIN_STAGERS
 
-    def probe_stager(self, option: str) -> Stager:
-        from retread.domains.kinova3.staging import PROBE_STAGERS
+    def probe_stagers(self) -> dict[str, Stager]:
+        from retread.domains.kinova3.staging import PROBE_STAGERS  # loads robosuite
 
-        return PROBE_STAGERS[choose("option", option, self.option_names)]
+        return PROBE_STAGERS
 
     def facts(self, features: np.ndarray) -> dict[str, bool]:
         return _facts(features)

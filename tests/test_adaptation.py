@@ -1,0 +1,132 @@
+"""Every adapter runs end to end on every adjacent kinematic pair (tiny budgets), plus goal selection,
+caching, selection and bad input. Runs in a temporary copy of the zoo: the shipped one is never written."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+import retread.adaptation.adapters as adapters_module
+from retread.adaptation.adapters import ADAPTERS, get_adapter
+from retread.adaptation.goals import centroid_goal, density_goal, median_goal
+from retread.adaptation.library import Library
+from retread.adaptation.selection import choose_adapter, repair
+from retread.composability.distance import pose_distance
+from retread.domains import get_domain
+from retread.domains.training import option_config
+from retread.errors import RetreadError
+
+DOMAIN = "kinematic"
+OPTIONS = ("reach", "grasp", "lift", "carry", "place")
+PAIRS = list(zip(OPTIONS, OPTIONS[1:]))
+SHIPPED = get_domain(DOMAIN).zoo_dir
+needs_zoo = pytest.mark.skipif(
+    not all((SHIPPED / o / "manifest.json").exists() for o in OPTIONS), reason="kinematic zoo not trained"
+)
+TINY_BUDGET = 400
+
+
+def tiny_config(domain, option, **overrides):
+    config = option_config(domain, option, **overrides)
+    config.eval_every, config.eval_episodes, config.confirm_episodes = 200, 2, 2
+    config.checkpoint_every, config.result_episodes, config.probe_episodes = 200, 10, 10
+    config.algo_kwargs = {**config.algo_kwargs, "learning_starts": 100, "buffer_size": 2000, "batch_size": 32}
+    config.policy_kwargs = {"net_arch": [16, 16]}
+    return config
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory):
+    root = tmp_path_factory.mktemp("zoo")
+    for option in OPTIONS:
+        shutil.copytree(SHIPPED / option, root / option)
+    return Library.of(DOMAIN, zoo=root)
+
+
+@pytest.fixture
+def tiny(monkeypatch, tmp_path):
+    monkeypatch.setattr(adapters_module, "option_config", tiny_config)
+    monkeypatch.chdir(tmp_path)  # run directories go under runs/ here
+
+
+@needs_zoo
+@pytest.mark.parametrize("method", sorted(ADAPTERS))
+def test_every_method_runs_on_every_pair(method, library, tiny):
+    adapter = get_adapter(method)
+    for upstream, downstream in PAIRS:
+        result = adapter.adapt(library, upstream, downstream, TINY_BUDGET, measure_episodes=3, log=lambda _: None)
+        assert result.samples == TINY_BUDGET and not result.converged  # a tiny budget is reported, not hidden
+        assert result.note and "never used as converged" in result.note
+        manifest = library.entry(result.retrained, result.variant).manifest
+        assert manifest["method"] == method and manifest["pair"] == [upstream, downstream]
+        assert manifest["parents"][upstream] == library.entry(upstream).manifest["files"]["model.zip"]
+        assert {"predicted", "measured", "verdict"} <= set(manifest["before"]) and manifest["after"]["measured"]["n"] == 3
+
+
+@needs_zoo
+def test_cached_adaptation_is_reused(library, tiny):
+    adapter = get_adapter("origin")
+    first = adapter.adapt(library, "lift", "carry", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    again = adapter.adapt(library, "lift", "carry", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    assert again.cached and again.variant == first.variant and again.samples == first.samples
+
+
+@needs_zoo
+def test_unconverged_adaptation_is_never_used(library, tiny):
+    from retread.planning.predict import predict
+
+    pairs = [p for p in predict("pick_place", DOMAIN).pairs if (p.upstream, p.downstream) == ("reach", "grasp")]
+    pairs[0].verdict = "not composable"  # whatever the oracle says, force a repair
+    fixed = repair(library, pairs, "origin", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    assert fixed.variants == {} and "did not converge" in fixed.reasons[0]
+
+
+@needs_zoo
+def test_auto_selection_says_why(library):
+    from retread.planning.predict import predict
+
+    pair = predict("pick_place", DOMAIN).pairs[0]
+    adapter, why = choose_adapter(library, pair, None)
+    assert adapter.name in ADAPTERS and adapter.name in why and "gain" in why
+
+
+@needs_zoo
+def test_bad_input(library, tiny):
+    with pytest.raises(RetreadError, match="did you mean 'origin'"):
+        get_adapter("orign")
+    with pytest.raises(RetreadError, match="not adjacent"):
+        get_adapter("origin").adapt(library, "reach", "carry", TINY_BUDGET, log=lambda _: None)
+    with pytest.raises(RetreadError, match="cannot converge"):
+        get_adapter("origin").adapt(library, "reach", "grasp", 50, log=lambda _: None)
+
+
+# --- goal selection (paper section V.B) ---------------------------------------------------------------
+
+
+def _identity_quats(n):
+    return np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+
+
+def test_centroid_goal_is_the_sample_nearest_the_mean():
+    pos = np.array([[0, 0, 0], [1, 0, 0], [0.8, 0.1, 0], [2, 0, 0]], dtype=float)  # mean (0.95, 0.025, 0)
+    assert centroid_goal(pos, _identity_quats(4)) == 1
+
+
+def test_density_goal_sits_in_the_dense_cluster():
+    rng = np.random.default_rng(0)
+    dense = rng.normal(0.0, 0.01, size=(300, 3))
+    sparse = rng.uniform(-1, 1, size=(300, 3))
+    pos = np.vstack([sparse, dense])
+    i = density_goal(pos, _identity_quats(len(pos)))
+    assert np.linalg.norm(pos[i]) < 0.05
+
+
+def test_median_goal_is_the_medoid():
+    rng = np.random.default_rng(1)
+    pos = rng.normal(size=(400, 3))
+    quat = rng.normal(size=(400, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    totals = [pose_distance(pos, quat, pos[i], quat[i]).sum() for i in range(len(pos))]
+    assert median_goal(pos, quat) == int(np.argmin(totals))

@@ -1,0 +1,84 @@
+"""The mission end to end on the shipped kinematic zoo: predict -> adapt -> execute.
+
+Predict-only must flag the misaligned pairs; the Origin adapter (cached in the zoo)
+must raise measured pair success by at least 30 points; the oracle's predicted pair
+success must agree with the measured one within 15 points on every pair.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from retread.adaptation.adapters import get_adapter, measure_pair
+from retread.adaptation.library import Library
+from retread.domains import get_domain
+from retread.planning.executor import Executor
+from retread.planning.predict import predict
+
+DOMAIN = "kinematic"
+ZOO = get_domain(DOMAIN).zoo_dir
+OPTIONS = ("reach", "grasp", "lift", "carry", "place")
+pytestmark = pytest.mark.skipif(
+    not all((ZOO / o / "manifest.json").exists() for o in OPTIONS), reason="kinematic zoo not trained"
+)
+MISALIGNED = {("reach", "grasp"), ("carry", "place")}
+EPISODES = 300
+
+
+@pytest.fixture(scope="module")
+def library():
+    return Library.of(DOMAIN)
+
+
+@pytest.fixture(scope="module")
+def prediction():
+    return predict("pick_place", DOMAIN, seed=0)
+
+
+@pytest.fixture(scope="module")
+def measured(library, prediction):
+    return {
+        (p.upstream, p.downstream): measure_pair(library, (p.upstream, None), (p.downstream, None), EPISODES, seed=5)
+        for p in prediction.pairs
+    }
+
+
+def test_every_zoo_option_meets_its_own_bar(library):
+    for option in OPTIONS:
+        manifest = library.entry(option).manifest
+        assert manifest["converged"] and manifest["success_own_origin"]["rate"] >= 0.95, option
+
+
+def test_connected_is_not_composable(prediction, measured):
+    for pair in prediction.pairs:
+        key = (pair.upstream, pair.downstream)
+        assert pair.estimates["connected"].overlap >= 0.95, key  # TERM_i = INIT_j on real end states
+        if key in MISALIGNED:
+            assert measured[key]["rate"] < 0.5, key
+            assert pair.verdict == "not composable", key
+
+
+def test_prediction_agrees_with_measurement(prediction, measured):
+    for pair in prediction.pairs:
+        key = (pair.upstream, pair.downstream)
+        assert abs(pair.predicted_success - measured[key]["rate"]) <= 0.15, (key, pair.predicted_success, measured[key])
+
+
+def test_origin_adapter_repairs_a_misaligned_pair(library, measured):
+    adaptation = get_adapter("origin").adapt(library, "reach", "grasp", 150_000, measure_episodes=0)
+    assert adaptation.converged
+    after = measure_pair(library, ("reach", None), ("grasp", adaptation.variant), EPISODES, seed=5)
+    assert after["rate"] >= measured[("reach", "grasp")]["rate"] + 0.30
+
+
+def test_executor_runs_the_plan_and_checks_the_goal(library):
+    executor = Executor(library, "pick_place")
+    try:
+        reports = [executor.run_episode(seed) for seed in range(20)]
+    finally:
+        executor.close()
+    for report in reports:
+        assert report.steps[0].option == "reach"
+        assert report.success == (report.end_reason == "goal")
+        if report.success:
+            assert report.steps[-1].option == "place" and report.steps[-1].success

@@ -238,6 +238,8 @@ class _Trainer:
             model = load_model(self.job.warm_start, cfg.algo, env=env)
             model.set_random_seed(cfg.seed)
             model.tensorboard_log = str(self.run_dir / "tb")
+            model.num_timesteps = 0  # this run's budget counts from here, not from the parent's steps
+            model.learning_starts = int(cfg.algo_kwargs.get("learning_starts", model.learning_starts))
             return model
         return algo(
             "MlpPolicy",

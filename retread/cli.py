@@ -177,6 +177,95 @@ def evaluate_option_cmd(
     console.print(f"{option} ({domain}) from its own origin: {_interval(rate_with_interval(outcomes))}")
 
 
+@app.command("evaluate")
+def evaluate_cmd(
+    task: str = typer.Argument("pick_place"),
+    domain: str = DomainOpt,
+    variants: str = typer.Option("independent", help="comma-separated: independent and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support)"),
+    sets: int = typer.Option(100, min=1, help="sets per sequence (the paper: 100)"),
+    episodes_per_set: int = typer.Option(10, min=1, help="episodes per set (the paper: 10)"),
+    seed: int = typer.Option(0),
+    ledger: Optional[Path] = typer.Option(None, help="SQLite ledger, resumed if it exists; default runs/<domain>/<task>-eval.sqlite"),
+    backend: str = typer.Option("local", help="local (process pool) or ray"),
+    workers: Optional[int] = typer.Option(None, min=1, help="worker processes (default: every core); 1 runs in-process"),
+    address: Optional[str] = typer.Option(None, help="Ray cluster address for --backend ray (default: start a local Ray)"),
+    budget: int = typer.Option(50_000, help="env steps a missing adaptation may train for (with --train-missing)"),
+    train_missing: bool = typer.Option(False, "--train-missing/--no-train-missing", help="train adaptations the zoo lacks instead of stopping"),
+    csv_path: Optional[Path] = typer.Option(None, "--csv", help="also write the table as CSV"),
+):
+    """The paper's protocol: success of every contiguous sequence of TASK's plan, per variant, over SETS x EPISODES."""
+    from rich.progress import Progress
+
+    from retread.planning.evaluation import evaluate
+
+    names = [v.strip() for v in variants.split(",") if v.strip()]
+    with Progress(console=console, transient=True) as bar:
+        job = bar.add_task(f"evaluating {task}", total=None)
+        report = evaluate(task, domain, names, sets=sets, episodes_per_set=episodes_per_set, seed=seed, ledger=ledger,
+                          backend=backend, workers=workers, address=address, budget=budget, train_missing=train_missing,
+                          progress=lambda done, total: bar.update(job, completed=done, total=total), log=console.log)
+    table = Table(title=f"{report.task} on {report.domain}: success per sequence, mean ± std over "
+                        f"{report.n_sets()} sets × {report.episodes_per_set} episodes ({report.ran} sets run now)")
+    table.add_column("sequence")
+    for name in report.variants:
+        table.add_column(name, justify="right")
+    for sequence, by_variant in report.table().items():
+        cells = []
+        for name in report.variants:
+            r = by_variant[name]
+            cells.append(f"{_pct(r['mean'])} ± {_pct(r['std'])}" if r["n_sets"] else "-")
+        table.add_row(sequence, *cells)
+    console.print(table)
+    for name in report.variants:
+        adapted = {o: m["variant"] for o, m in report.models.get(name, {}).items() if m["variant"]}
+        if adapted:
+            console.print(f"{name}: " + ", ".join(f"{o} = {v}" for o, v in adapted.items()))
+    if csv_path:
+        console.print(f"wrote {report.to_csv(csv_path)}")
+
+
+@app.command("plot")
+def plot_cmd(
+    kind: str = typer.Argument(..., help="success (Fig. 9), samples (Fig. 10), sets (Figs. 6-8) or calibration"),
+    domain: str = DomainOpt,
+    task: str = typer.Option("pick_place", help="the task whose default ledger to read"),
+    ledger: Optional[Path] = typer.Option(None, help="evaluation ledger (success, calibration); default runs/<domain>/<task>-eval.sqlite"),
+    pair: Optional[tuple[str, str]] = typer.Option(None, "--pair", help="sets: UPSTREAM DOWNSTREAM, e.g. --pair reach grasp"),
+    variant: Optional[str] = typer.Option(None, help="sets: an adapted zoo entry of either option to draw as well"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="PNG to write (the numbers go to a CSV beside it); default runs/<domain>/figures/"),
+):
+    """Write one of the paper's figures as PNG + CSV, from the ledger or the zoo."""
+    from retread.adaptation.library import Library
+    from retread.errors import choose
+    from retread.planning import figures
+    from retread.planning.evaluation import INDEPENDENT, load_report
+
+    choose("plot", kind, ("success", "samples", "sets", "calibration"))
+    library = Library.of(domain)
+    figures_dir = Path("runs") / library.domain.name / "figures"
+    ledger = ledger or Path("runs") / library.domain.name / f"{task}-eval.sqlite"
+    if kind == "success":
+        report = load_report(ledger)
+        path = figures.success_bars(report, out or figures_dir / f"{report.task}-success.png")
+    elif kind == "samples":
+        path = figures.training_samples_bars(library, out or figures_dir / "training-samples.png")
+    elif kind == "sets":
+        if pair is None:
+            raise RetreadError("plot sets needs the pair to draw: --pair UPSTREAM DOWNSTREAM (e.g. --pair reach grasp)")
+        upstream, downstream = pair
+        name = f"sets-{upstream}-{downstream}" + (f"-{variant}" if variant else "")
+        path = figures.sets_scatter(library, upstream, downstream, out or figures_dir / f"{name}.png", variant=variant)
+    else:
+        from retread.planning.predict import predict
+
+        report = load_report(ledger, variants=[INDEPENDENT])
+        if not any(r["n_episodes"] for r in report.rows()):
+            raise RetreadError(f"{ledger} has no complete set of the independent variant; run `retread evaluate {report.task} --domain {report.domain}`")
+        prediction = predict(report.task, report.domain)
+        path = figures.calibration(figures.calibration_points(prediction, report), out or figures_dir / f"{report.task}-calibration.png")
+    console.print(f"wrote {path} and {path.with_suffix('.csv')}")
+
+
 @zoo_app.command("list")
 def zoo_list_cmd(domain: Optional[str] = typer.Option(None, "--domain", "-d")):
     """List the trained options in the zoo."""

@@ -31,7 +31,7 @@ from retread.domains.chain import measure_chain
 from retread.domains.training import default_run_dir, option_config, option_job
 from retread.errors import RetreadError, choose
 from retread.skills.io import write_json_atomic
-from retread.skills.training import TrainingJob, train
+from retread.skills.training import TrainingJob, TrainResult, train
 from retread.skills.zoo import ZooEntry, publish, read_entry
 from retread.stats import rate_with_interval
 
@@ -112,7 +112,10 @@ class Adapter(ABC):
         before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
         run_dir = default_run_dir(domain, variant, seed)
         log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
-        result = train(self.job(ctx), config, run_dir, resume=(run_dir / "checkpoint" / "state.json").exists(), progress=progress, log=log)
+        result = TrainResult.from_run(run_dir)
+        if result is None or not (result.converged or result.steps >= budget):  # else: finished, not yet published
+            result = train(self.job(ctx), config, run_dir, resume=(run_dir / "checkpoint" / "state.json").exists(),
+                           progress=progress, log=log)
         entry = publish(run_dir, library.root / "adapted" / variant, {
             "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
             "upstream_variant": upstream_variant,

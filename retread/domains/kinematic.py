@@ -487,8 +487,10 @@ def grasp_maintain(f):
 
 
 def grasp_distance(f):
+    """To the grasp point, closed. No yaw term: grasp's trainer only ever starts it pre-aligned,
+    so nothing teaches it to turn, which is what makes reach -> grasp connected but not composable."""
     v = _cols(f)
-    return _ee_to_grasp_point(v) + v[EE_CUP_YAW] / PI + v[GRIPPER] * (v[GRASPED] < 0.5)
+    return _ee_to_grasp_point(v) + v[GRIPPER] * (v[GRASPED] < 0.5)
 
 
 def holding(f):
@@ -526,7 +528,8 @@ def place_distance(f):
     dx = v[CUP_X] - v[TARGET_X]
     dy = v[CUP_Y] - v[TARGET_Y]
     dz = v[CUP_Z] - v[TARGET_Z]
-    return (dx * dx + dy * dy + dz * dz) ** 0.5 + v[CUP_TARGET_YAW] / PI
+    # No yaw term, for the reason given at grasp_distance: place only ever starts with the cup aligned.
+    return (dx * dx + dy * dy + dz * dz) ** 0.5
 
 
 # metres -> the range where tanh has slope: 0.1 m of error costs tanh(0.2)^2 = 0.04 per step

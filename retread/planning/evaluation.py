@@ -32,7 +32,7 @@ import json
 import os
 import sqlite3
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import metadata
 from multiprocessing import get_context
 from pathlib import Path
@@ -518,10 +518,15 @@ def load_report(ledger: Path, variants: Sequence[str] | None = None, sets: int |
 
 def _run_local(tasks: list[SetTask], workers: int, on_result: Callable[[list[dict]], None]) -> None:
     if workers <= 1 or len(tasks) <= 1:
+        import torch
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # batch-1 inference of small MLPs: threads only add overhead (restored below)
         try:
             for task in tasks:
-                on_result(run_set(task))
+                on_result(run_set(replace(task, single_thread=False)))
         finally:
+            torch.set_num_threads(threads)
             _close_workers()
         return
     # spawn, not fork: the driver may hold torch/OpenMP threads, which do not survive a fork

@@ -45,7 +45,9 @@ class SampleSet:
         self.features = np.asarray(self.features, dtype=np.float64).reshape(-1, self.layout.size)
         n = len(self.features)
         if self.states is not None:
-            self.states = np.asarray(self.states, dtype=np.float64).reshape(n, -1)
+            self.states = np.asarray(self.states, dtype=np.float64)
+            if self.states.ndim != 2:  # a flat or single state; an empty (0, S) subset keeps its shape
+                self.states = self.states.reshape(n, -1)
         for name, value in self.extras.items():
             if len(value) != n:
                 raise ValueError(f"extra {name!r} has {len(value)} rows, features have {n}")

@@ -61,6 +61,15 @@ class TrainResult:
     curve: list = field(default_factory=list)  # [(steps, eval success)]
     wall_time: float = 0.0
 
+    @classmethod
+    def from_run(cls, run_dir: Path) -> "TrainResult | None":
+        """The result of a finished run in ``run_dir``, or None if it has not finished."""
+        path = Path(run_dir) / "report.json"
+        if not path.exists():
+            return None
+        r = json.loads(path.read_text())
+        return cls(Path(run_dir), r["converged"], r["steps"], r["samples_to_convergence"], r["success"], r["curve"], r["wall_time_s"])
+
 
 class _Recorder:
     """Start features/states of every training episode: the option's origin set."""
@@ -371,7 +380,4 @@ def train(
     torch.manual_seed(config.seed)
     return _Trainer(job, config, Path(run_dir), progress, log).run(resume)
 
-
-def load_report(run_dir: Path) -> dict:
-    return json.loads((Path(run_dir) / "report.json").read_text())
 

@@ -15,8 +15,8 @@ from retread.adaptation.library import Library
 from retread.adaptation.selection import choose_adapter, repair
 from retread.composability.distance import pose_distance
 from retread.domains import get_domain
-from retread.domains.training import option_config
 from retread.errors import RetreadError
+from tiny import tiny_config
 
 DOMAIN = "kinematic"
 OPTIONS = ("reach", "grasp", "lift", "carry", "place")
@@ -26,15 +26,6 @@ needs_zoo = pytest.mark.skipif(
     not all((SHIPPED / o / "manifest.json").exists() for o in OPTIONS), reason="kinematic zoo not trained"
 )
 TINY_BUDGET = 400
-
-
-def tiny_config(domain, option, **overrides):
-    config = option_config(domain, option, **overrides)
-    config.eval_every, config.eval_episodes, config.confirm_episodes = 200, 2, 2
-    config.checkpoint_every, config.result_episodes, config.probe_episodes = 200, 10, 10
-    config.algo_kwargs = {**config.algo_kwargs, "learning_starts": 100, "buffer_size": 2000, "batch_size": 32}
-    config.policy_kwargs = {"net_arch": [16, 16]}
-    return config
 
 
 @pytest.fixture(scope="module")

@@ -28,6 +28,7 @@ from retread.planning.evaluation import (
     load_report,
     prefix_success,
 )
+from tiny import tiny_config
 
 DOMAIN = "kinematic"
 SHIPPED = get_domain(DOMAIN).zoo_dir
@@ -218,17 +219,6 @@ def test_missing_adaptation_names_retread_adapt(zoo, tmp_path, monkeypatch):
     with pytest.raises(RetreadError, match=r"retread adapt grasp lift --method rm-density"):
         run(zoo, tmp_path / "e.sqlite", variants=["rm-density"])
     assert not (tmp_path / "e.sqlite").exists()  # refused before anything ran
-
-
-def tiny_config(domain, option, **overrides):
-    from retread.domains.training import option_config
-
-    config = option_config(domain, option, **overrides)
-    config.eval_every, config.eval_episodes, config.confirm_episodes = 200, 2, 2
-    config.checkpoint_every, config.result_episodes, config.probe_episodes = 200, 10, 10
-    config.algo_kwargs = {**config.algo_kwargs, "learning_starts": 100, "buffer_size": 2000, "batch_size": 32}
-    config.policy_kwargs = {"net_arch": [16, 16]}
-    return config
 
 
 @pytest.mark.skipif(not trained("carry", "place"), reason="kinematic carry/place not trained yet")

@@ -91,7 +91,6 @@ NEAR_RADIUS = 0.02
 NEAR_DZ = (0.025, 0.065)
 GRIPPER_SHAPING = 0.05  # a closed gripper counts like 5 cm of distance in reach's shaping
 GRASP_HEIGHT = 0.045  # where reach/grasp aim above the cup bottom
-CARRY_HEIGHT = 0.15
 ABOVE_TARGET = 0.03
 PLACED_RADIUS = 0.04
 PLACE_YAW_TOL = 0.25
@@ -510,8 +509,9 @@ def above_target(f):
 
 
 def carry_distance(f):
+    """Horizontal only: carry's trainer starts it well above the LIFTED bound, so height never mattered to it."""
     v = _cols(f)
-    return _hdist(v, CUP_X, TARGET_X) + 0.2 * abs(v[CUP_Z] - CARRY_HEIGHT)
+    return _hdist(v, CUP_X, TARGET_X)
 
 
 def placed(f):
@@ -532,6 +532,8 @@ def place_distance(f):
     return (dx * dx + dy * dy + dz * dz) ** 0.5
 
 
+GRASP_HORIZON = 30
+
 # metres -> the range where tanh has slope: 0.1 m of error costs tanh(0.2)^2 = 0.04 per step
 SHAPING_SCALE = 2.0
 # potential-based progress: a full 2 cm step toward the goal earns 0.2
@@ -544,7 +546,7 @@ SPECS = {
         description="move the open gripper to the grasp point of the upright cup (yaw ignored)",
     ),
     "grasp": OptionSpec(
-        "grasp", ("cup",), init=near, term=grasp_term, distance=grasp_distance, horizon=30, shaping_scale=SHAPING_SCALE, progress_weight=PROGRESS_WEIGHT,
+        "grasp", ("cup",), init=near, term=grasp_term, distance=grasp_distance, horizon=GRASP_HORIZON, shaping_scale=SHAPING_SCALE, progress_weight=PROGRESS_WEIGHT,
         maintain=grasp_maintain, description="close the fingers on the cup (yaw must match the handle)",
     ),
     "lift": OptionSpec(
@@ -618,9 +620,12 @@ def lift_origin(sim, rng):
 
 
 def carry_origin(sim, rng):
-    """Cup held at carry height (0.12-0.25) anywhere over the table, any cup yaw."""
+    """Cup held at carry height (0.18-0.25) anywhere over the table, any cup yaw.
+
+    Lift stops as soon as the cup passes LIFTED (0.10): its ends sit just above carry's
+    maintenance bound, where carry never had to mind its height."""
     h = TARGET_HALF
-    _stage_held(sim, rng, _u(rng, -h, h), _u(rng, -h, h), _u(rng, 0.12, 0.25), _u(rng, -PI, PI), **_AS_GRASPED)
+    _stage_held(sim, rng, _u(rng, -h, h), _u(rng, -h, h), _u(rng, 0.18, 0.25), _u(rng, -PI, PI), **_AS_GRASPED)
 
 
 def place_origin(sim, rng):

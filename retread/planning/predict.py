@@ -62,7 +62,7 @@ def predict(
     """
     plan = htn.plan(task, initial_facts(task))
     library = Library.of(domain)
+    oracle = make_oracle(library, estimator=estimator, threshold=threshold, seed=seed)  # bad input fails first
     variants = {step.option: (variants or {}).get(step.option) for step in plan}
     records = [library.record(step.option, variants[step.option]) for step in plan]
-    oracle = make_oracle(library, estimator=estimator, threshold=threshold, seed=seed)
     return TaskPrediction(task, library.domain.name, plan, oracle.sequence(records), variants)

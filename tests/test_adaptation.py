@@ -48,8 +48,9 @@ def test_every_method_runs_on_every_pair(method, library, tiny):
     adapter = get_adapter(method)
     for upstream, downstream in PAIRS:
         result = adapter.adapt(library, upstream, downstream, TINY_BUDGET, measure_episodes=3, log=lambda _: None)
-        assert result.samples == TINY_BUDGET and not result.converged  # a tiny budget is reported, not hidden
-        assert result.note and "never used as converged" in result.note
+        assert result.samples <= TINY_BUDGET
+        if not result.converged:  # a budget too small is reported, not hidden (a warm start may converge at once)
+            assert result.samples == TINY_BUDGET and "never used as converged" in result.note
         manifest = library.entry(result.retrained, result.variant).manifest
         assert manifest["method"] == method and manifest["pair"] == [upstream, downstream]
         assert manifest["parents"][upstream] == library.entry(upstream).manifest["files"]["model.zip"]

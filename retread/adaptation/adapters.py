@@ -91,7 +91,7 @@ class Adapter(ABC):
         if upstream_variant is not None and self.retrains == "upstream":
             raise RetreadError(f"{self.name} retrains the upstream option itself; it cannot start from the adapted {upstream_variant!r}")
         ctx = AdaptContext(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
-                           Oracle(domain.oracle_embedding, seed=seed), upstream_variant)
+                           Oracle(domain.oracle_embedding, pose=domain.start_pose, seed=seed), upstream_variant)
         check_adjacent(ctx)
         retrained = self.retrained(upstream, downstream)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)

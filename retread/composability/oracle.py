@@ -30,6 +30,13 @@ from retread.errors import choose
 from retread.skills.features import EE_POS, EE_QUAT, FeatureView
 
 Embedding = Callable[[FeatureView], np.ndarray]
+# (downstream option name, features) -> (positions (N, 3), wxyz quaternions (N, 4)) in that option's frame
+StartPose = Callable[[str, FeatureView], "tuple[np.ndarray, np.ndarray]"]
+
+
+def absolute_ee_pose(option: str, features: FeatureView):
+    """The paper's choice: the absolute end-effector pose."""
+    return features[EE_POS], features[EE_QUAT]
 
 ESTIMATORS = ("competence", "coverage", "classifier", "connected")
 VERDICTS = ("composable", "not composable", "unknown")
@@ -126,8 +133,10 @@ class CompetenceModel:
 class Oracle:
     """Predicts composability of adjacent options from their recorded sets.
 
-    ``embed`` maps a FeatureView batch to the domain's comparison space (the
-    planning layer passes the domain's ``oracle_embedding``). ``threshold`` is
+    ``embed`` maps a FeatureView batch to the domain's comparison space and
+    ``pose`` gives the pose a start of the downstream option is judged by (the
+    planning layer passes the domain's ``oracle_embedding`` and ``start_pose``;
+    the default pose is the paper's absolute end-effector pose). ``threshold`` is
     the overlap above which a pair is called composable; with fewer than
     ``min_samples`` successful upstream ends the verdict is ``unknown``.
     """
@@ -136,6 +145,7 @@ class Oracle:
         self,
         embed: Embedding,
         *,
+        pose: StartPose = absolute_ee_pose,
         estimator: str = "competence",
         threshold: float = 0.8,
         min_samples: int = 30,
@@ -145,6 +155,7 @@ class Oracle:
         seed: int = 0,
     ):
         self.embed = embed
+        self.pose = pose
         self.estimator = choose("estimator", estimator, ESTIMATORS)
         self.threshold = threshold
         self.min_samples = min_samples
@@ -164,17 +175,19 @@ class Oracle:
         return model
 
     # --- the four estimators -------------------------------------------------------
-    def coverage(self, ends: FeatureView, origin: FeatureView) -> float:
+    def coverage(self, ends: FeatureView, origin: FeatureView, downstream: str = "") -> float:
         """Fraction of ends within the own k-NN radius of one of their k nearest origin samples.
 
         Checking only the k nearest origin samples (not every ball) keeps this
         O(N log N); an end beyond its k nearest samples' radii counts as outside
         even if a sparse, far sample's wide ball would reach it.
         """
-        index = PoseIndex(origin[EE_POS], origin[EE_QUAT], self.w)
+        origin_pos, origin_quat = self.pose(downstream, origin)
+        end_pos, end_quat = self.pose(downstream, ends)
+        index = PoseIndex(origin_pos, origin_quat, self.w)
         k = min(self.k, len(index) - 1)
-        radii = index.knn(origin[EE_POS], origin[EE_QUAT], k + 1)[0][:, -1]  # +1: each point finds itself first
-        dist, idx = index.knn(ends[EE_POS], ends[EE_QUAT], k)
+        radii = index.knn(origin_pos, origin_quat, k + 1)[0][:, -1]  # +1: each point finds itself first
+        dist, idx = index.knn(end_pos, end_quat, k)
         return float(np.mean(np.any(dist <= radii[idx] + 1e-12, axis=1)))
 
     def classifier(self, ends: FeatureView, origin: FeatureView) -> float:
@@ -203,7 +216,7 @@ class Oracle:
             comp = float(np.mean(self.competence(downstream).predict(self.embed(view))))
             estimates["competence"] = Estimate("competence", min(1.0, comp / max(s_down, 1e-9)), p_up * comp)
             for name, overlap in (
-                ("coverage", self.coverage(view, origin)),
+                ("coverage", self.coverage(view, origin, downstream.name)),
                 ("classifier", self.classifier(view, origin)),
                 ("connected", self.connected(view, downstream)),
             ):

@@ -43,7 +43,8 @@ def initial_facts(task: str) -> dict[str, bool]:
 
 
 def make_oracle(library: Library, *, estimator: str = "competence", threshold: float = 0.8, seed: int = 0) -> Oracle:
-    return Oracle(library.domain.oracle_embedding, estimator=estimator, threshold=threshold, seed=seed)
+    domain = library.domain
+    return Oracle(domain.oracle_embedding, pose=domain.start_pose, estimator=estimator, threshold=threshold, seed=seed)
 
 
 def predict(

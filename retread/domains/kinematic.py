@@ -486,10 +486,13 @@ def grasp_maintain(f):
 
 
 def grasp_distance(f):
-    """To the grasp point, closed. No yaw term: grasp's trainer only ever starts it pre-aligned,
-    so nothing teaches it to turn, which is what makes reach -> grasp connected but not composable."""
+    """To the grasp point, aligned with the handle, closed.
+
+    The yaw term barely matters from grasp's own (pre-aligned) origin, where it was measured
+    to leave reach -> grasp about as misaligned (50-59 % measured) as without it; it lets a
+    grasp retrained from reach's real end states (the Origin adapter) learn to turn."""
     v = _cols(f)
-    return _ee_to_grasp_point(v) + v[GRIPPER] * (v[GRASPED] < 0.5)
+    return _ee_to_grasp_point(v) + v[EE_CUP_YAW] / PI + v[GRIPPER] * (v[GRASPED] < 0.5)
 
 
 def holding(f):
@@ -528,8 +531,7 @@ def place_distance(f):
     dx = v[CUP_X] - v[TARGET_X]
     dy = v[CUP_Y] - v[TARGET_Y]
     dz = v[CUP_Z] - v[TARGET_Z]
-    # No yaw term, for the reason given at grasp_distance: place only ever starts with the cup aligned.
-    return (dx * dx + dy * dy + dz * dz) ** 0.5
+    return (dx * dx + dy * dy + dz * dz) ** 0.5 + v[CUP_TARGET_YAW] / PI
 
 
 GRASP_HORIZON = 30

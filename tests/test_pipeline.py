@@ -72,8 +72,14 @@ def test_prediction_agrees_with_measurement(prediction, measured):
         assert abs(pair.predicted_success - measured[key]["rate"]) <= 0.15, (key, pair.predicted_success, measured[key])
 
 
+ORIGIN_REACH_GRASP = ZOO / "adapted" / "grasp__origin__reach-grasp"
+
+
+@pytest.mark.skipif(not (ORIGIN_REACH_GRASP / "manifest.json").exists(),
+                    reason="not shipped yet: retread adapt reach grasp --method origin --budget 150000 --domain kinematic")
 def test_origin_adapter_repairs_a_misaligned_pair(library, measured):
     adaptation = get_adapter("origin").adapt(library, "reach", "grasp", 150_000, measure_episodes=0)
+    assert adaptation.cached  # the shipped adaptation is reused, never retrained by a test
     assert adaptation.converged
     after = measure_pair(library, ("reach", None), ("grasp", adaptation.variant), EPISODES, seed=5)
     assert after["rate"] >= measured[("reach", "grasp")]["rate"] + 0.30

@@ -33,7 +33,7 @@ from retread.errors import RetreadError
 from retread.skills.checkpoint import algorithm, load_model, save_model
 from retread.skills.config import TrainConfig
 from retread.skills.features import FeatureLayout
-from retread.skills.io import atomic_path, write_bytes_atomic, write_json_atomic
+from retread.skills.io import atomic_path, sha256_file, write_bytes_atomic, write_json_atomic
 from retread.skills.option import SB3Policy
 from retread.skills.rollout import episodes_set, merge_sets, rollout, success_rate
 from retread.skills.samples import SampleSet
@@ -149,8 +149,16 @@ class _Trainer:
             model.save_replay_buffer(named)
             named.replace(tmp)
         self.recorder.to_set(self.config.seed).save(self.checkpoint_dir / "origin.npz")
+        self.write_manifest(self.checkpoint_dir, int(model.num_timesteps), ("model.zip", "origin.npz"))
         # state.json last: a checkpoint is complete only when it names the step it was taken at
         write_json_atomic(self.checkpoint_dir / "state.json", self.state)
+
+    def write_manifest(self, folder: Path, steps: int, files: tuple[str, ...]) -> None:
+        """How the policy in ``folder`` was made: option, seed, steps, config, SHA-256 of its files."""
+        write_json_atomic(folder / "manifest.json", {
+            "option": self.job.option, "domain": self.job.domain, "seed": self.config.seed, "steps": steps,
+            "config": self.config.to_dict(), "files": {name: sha256_file(folder / name) for name in files},
+        })
 
     def load_checkpoint(self, env):
         state = json.loads((self.checkpoint_dir / "state.json").read_text())
@@ -186,11 +194,13 @@ class _Trainer:
         if rate > self.state["best_success"]:
             self.state["best_success"] = rate
             save_model(model, self.run_dir / "best" / "model.zip")
+            self.write_manifest(self.run_dir / "best", steps, ("model.zip",))
         if rate >= cfg.success_threshold:
             confirmed = self.evaluate(model, cfg.confirm_episodes, seed=cfg.seed + 20_000 + steps)
             self.log(f"[{self.job.option}] confirm: {confirmed:.0%} over {cfg.confirm_episodes} episodes")
             if confirmed >= cfg.success_threshold:
                 save_model(model, self.run_dir / "best" / "model.zip")
+                self.write_manifest(self.run_dir / "best", steps, ("model.zip",))
                 self.state["converged_at"] = steps
                 return False
         return True
@@ -293,6 +303,7 @@ class _Trainer:
         kept = load_model(best_path, cfg.algo) if best_path.exists() else model
         policy = SB3Policy(kept)
         save_model(kept, self.run_dir / "model.zip")
+        self.write_manifest(self.run_dir, int(model.num_timesteps), ("model.zip",))
         self.recorder.to_set(cfg.seed).save(self.run_dir / "origin.npz")
 
         self.log(f"[{job.option}] rolling out {cfg.result_episodes} result episodes and {cfg.probe_episodes} probe episodes")

@@ -203,8 +203,8 @@ def test_unknown_variant_and_backend_say_did_you_mean(tmp_path):
     assert main(["evaluate", "pick_place", "--variants", "independent,rm-centroi", "--ledger", str(tmp_path / "x.sqlite")]) == 2
 
 
-@needs_chain
-def test_missing_adaptation_names_retread_adapt(zoo, tmp_path, monkeypatch):
+def force_not_composable(monkeypatch):
+    """Make the oracle call every pair not composable, so that every variant needs adaptations."""
     real = evaluation._pair_predictions
 
     def not_composable(library, plan):
@@ -214,6 +214,11 @@ def test_missing_adaptation_names_retread_adapt(zoo, tmp_path, monkeypatch):
         return pairs
 
     monkeypatch.setattr(evaluation, "_pair_predictions", not_composable)
+
+
+@needs_chain
+def test_missing_adaptation_names_retread_adapt(zoo, tmp_path, monkeypatch):
+    force_not_composable(monkeypatch)
     with pytest.raises(RetreadError, match=r"`retread adapt grasp lift --method origin --budget 1234 --domain kinematic`.*--train-missing"):
         run(zoo, tmp_path / "e.sqlite", variants=["independent", "origin"], budget=1234)
     with pytest.raises(RetreadError, match=r"retread adapt grasp lift --method rm-density"):
@@ -226,15 +231,7 @@ def test_adapted_variant_starts_from_its_origin_set(tmp_path, monkeypatch):
     import retread.adaptation.adapters as adapters_module
 
     zoo = copy_zoo(tmp_path / "zoo", ("carry", "place"))
-    real = evaluation._pair_predictions
-
-    def not_composable(library, plan):
-        pairs = real(library, plan)
-        for pair in pairs:
-            pair.verdict = "not composable"
-        return pairs
-
-    monkeypatch.setattr(evaluation, "_pair_predictions", not_composable)
+    force_not_composable(monkeypatch)
     monkeypatch.setattr(adapters_module, "option_config", tiny_config)
     monkeypatch.chdir(tmp_path)  # the adaptation's run directory goes under runs/ here
     kw = {"chain": ("carry", "place"), "variants": ["rm-centroid"], "budget": 400, "sets": 1, "log": lambda _: None}

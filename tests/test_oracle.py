@@ -555,3 +555,17 @@ def test_competence_cache_is_not_fooled_by_reused_ids():
         seen[key] = succeeds
         del down
     pytest.skip("no object id was reused in this run; cannot exercise the cache")
+
+
+def test_a_downstream_that_fails_from_its_own_origin_is_never_composable(verdict_records):
+    """Overlap is relative to the downstream's own success; an option failing everywhere overlaps perfectly."""
+    r = verdict_records
+    down = r["down"]
+    failing = np.zeros(len(down.result), bool)
+    failing[:100] = True  # 10 % from its own origin
+    weak = OptionRecord("weak", down.spec, down.origin, make_set("result", down.result.features, {"success": failing}), down.episodes)
+    oracle = Oracle(embed, estimator="coverage")
+    pred = oracle.pair(r["same"], weak)
+    assert pred.overlap >= 0.8 and pred.predicted_success < 0.15
+    assert pred.verdict == "not composable"
+    assert Oracle(embed, estimator="coverage", min_downstream_success=0.05).pair(r["same"], weak).verdict == "composable"

@@ -137,8 +137,10 @@ class Oracle:
     ``pose`` gives the pose a start of the downstream option is judged by (the
     planning layer passes the domain's ``oracle_embedding`` and ``start_pose``;
     the default pose is the paper's absolute end-effector pose). ``threshold`` is
-    the overlap above which a pair is called composable; with fewer than
-    ``min_samples`` successful upstream ends the verdict is ``unknown``.
+    the overlap above which a pair is called composable, provided the downstream
+    option succeeds from its own origin at least ``min_downstream_success`` of the
+    time (an option that fails everywhere "overlaps" perfectly and is still useless);
+    with fewer than ``min_samples`` successful upstream ends the verdict is ``unknown``.
     """
 
     def __init__(
@@ -148,6 +150,7 @@ class Oracle:
         pose: StartPose = absolute_ee_pose,
         estimator: str = "competence",
         threshold: float = 0.8,
+        min_downstream_success: float = 0.5,
         min_samples: int = 30,
         k: int = 10,
         rotation_weight: float = 1.0,
@@ -158,6 +161,7 @@ class Oracle:
         self.pose = pose
         self.estimator = choose("estimator", estimator, ESTIMATORS)
         self.threshold = threshold
+        self.min_downstream_success = min_downstream_success
         self.min_samples = min_samples
         self.k = k
         self.w = rotation_weight
@@ -226,7 +230,8 @@ class Oracle:
         if len(ends) < self.min_samples:
             verdict = "unknown"
         else:
-            verdict = "composable" if estimates[self.estimator].overlap >= self.threshold else "not composable"
+            usable = s_down >= self.min_downstream_success
+            verdict = "composable" if usable and estimates[self.estimator].overlap >= self.threshold else "not composable"
         return PairPrediction(upstream.name, downstream.name, estimates, self.estimator, verdict, len(ends))
 
     def sequence(self, records: Sequence[OptionRecord]) -> SequencePrediction:

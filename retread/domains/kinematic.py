@@ -486,13 +486,15 @@ def grasp_maintain(f):
 
 
 def grasp_distance(f):
-    """To the grasp point, aligned with the handle, closed.
+    """To the grasp point, aligned with the handle, then closed.
 
-    The yaw term barely matters from grasp's own (pre-aligned) origin, where it was measured
-    to leave reach -> grasp about as misaligned (50-59 % measured) as without it; it lets a
-    grasp retrained from reach's real end states (the Origin adapter) learn to turn."""
+    Closing counts only once the fingers are aligned (closing misaligned tips the cup over):
+    otherwise shaping would pay a grasp trained from reach's real, misaligned end states (the
+    Origin adapter) for closing at once. From grasp's own pre-aligned origin this changes nothing."""
     v = _cols(f)
-    return _ee_to_grasp_point(v) + v[EE_CUP_YAW] / PI + v[GRIPPER] * (v[GRASPED] < 0.5)
+    aligned = v[EE_CUP_YAW] < GRASP_YAW_TOL
+    open_part = 1.0 - (1.0 - v[GRIPPER]) * aligned
+    return _ee_to_grasp_point(v) + v[EE_CUP_YAW] / PI + open_part * (v[GRASPED] < 0.5)
 
 
 def holding(f):
@@ -535,6 +537,9 @@ def place_distance(f):
 
 
 GRASP_HORIZON = 30
+#: place's trainer sized its time budget for its own starts (5-8 steps from just above the target);
+#: carry, which ignores height, leaves the cup up to 0.47 m high, 13-26 steps from placed
+PLACE_HORIZON = 15
 
 # metres -> the range where tanh has slope: 0.1 m of error costs tanh(0.2)^2 = 0.04 per step
 SHAPING_SCALE = 2.0
@@ -560,7 +565,7 @@ SPECS = {
         description="move the lifted cup over the target",
     ),
     "place": OptionSpec(
-        "place", ("cup", "target"), init=above_target, term=placed, distance=place_distance, horizon=40, shaping_scale=SHAPING_SCALE, progress_weight=PROGRESS_WEIGHT,
+        "place", ("cup", "target"), init=above_target, term=placed, distance=place_distance, horizon=PLACE_HORIZON, shaping_scale=SHAPING_SCALE, progress_weight=PROGRESS_WEIGHT,
         maintain=place_maintain, description="set the cup down on the target slot, handle aligned, and let go",
     ),
 }  # fmt: skip

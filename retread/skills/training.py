@@ -179,14 +179,22 @@ class _Trainer:
         return success_rate(rollout(self.eval_env, SB3Policy(model), episodes, seed))
 
     def on_step(self, steps: int) -> bool:
-        cfg, model = self.config, self._model
+        cfg = self.config
         if self._bar is not None:
             self._bar.update(self._task, completed=steps, success=self.recorder.recent_success())
+        # Evaluate before checkpointing, so a checkpoint taken at an evaluation step already holds
+        # its result and a resumed run does not evaluate the same step again.
+        keep_going = True
+        if steps - self.state["last_eval"] >= cfg.eval_every:
+            keep_going = self.evaluate_for_convergence(steps)
         if steps - self.state["last_checkpoint"] >= cfg.checkpoint_every:
             self.state["last_checkpoint"] = steps
-            self.save_checkpoint(model)
-        if steps - self.state["last_eval"] < cfg.eval_every:
-            return True
+            self.save_checkpoint(self._model)
+        return keep_going
+
+    def evaluate_for_convergence(self, steps: int) -> bool:
+        """Periodic evaluation from the own origin; False once converged (confirmed on more episodes)."""
+        cfg, model = self.config, self._model
         self.state["last_eval"] = steps
         rate = self.evaluate(model, cfg.eval_episodes, seed=cfg.seed + 10_000 + steps)
         self.state["curve"].append([steps, rate])

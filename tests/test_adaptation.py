@@ -85,6 +85,24 @@ def test_auto_selection_says_why(library):
 
 
 @needs_zoo
+def test_auto_prefers_a_converged_repair_in_the_zoo_and_never_retries_a_failed_one(library, tiny):
+    from retread.planning.predict import predict
+
+    pair = next(p for p in predict("pick_place", DOMAIN).pairs if (p.upstream, p.downstream) == ("reach", "grasp"))
+    failed = get_adapter("rm-centroid").adapt(library, "reach", "grasp", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    assert not failed.converged
+    assert choose_adapter(library, pair, None)[0].name != "rm-centroid"
+    manifest_path = failed.entry.path / "manifest.json"
+    original = manifest_path.read_text()
+    try:
+        manifest_path.write_text(original.replace('"converged": false', '"converged": true'))  # pretend it converged
+        adapter, why = choose_adapter(library, pair, None)
+        assert adapter.name == "rm-centroid" and "already adapted" in why
+    finally:
+        manifest_path.write_text(original)
+
+
+@needs_zoo
 def test_bad_input(library, tiny):
     with pytest.raises(RetreadError, match="did you mean 'origin'"):
         get_adapter("orign")

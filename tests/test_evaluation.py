@@ -377,3 +377,33 @@ def test_plot_cli_reads_a_ledger(zoo, tmp_path):
     assert_written(tmp_path / "s.png")
     assert main(["plot", "sets"]) == 2
     assert main(["plot", "succes"]) == 2
+
+
+@needs_chain
+def test_ray_reruns_a_set_whose_worker_died(zoo, tmp_path):
+    """A worker killed mid-set loses only that set: Ray runs it again and nothing is counted twice."""
+    ray = pytest.importorskip("ray")
+    sha = {o: json.loads((zoo / o / "manifest.json").read_text())["files"]["model.zip"] for o in CHAIN}
+    chain = tuple((o, None, sha[o]) for o in CHAIN)
+    tasks = [evaluation.SetTask(DOMAIN, str(zoo), "independent", CHAIN[0], i, chain, ((0, 11 + i), (1, 21 + i)), True)
+             for i in range(2)]
+    marker = tmp_path / "worker-died"
+
+    def dies_once(task):
+        import os
+
+        if task.set_index == 0 and not marker.exists():
+            marker.touch()
+            os._exit(1)  # the worker process dies in the middle of its set
+        return evaluation.run_set(task)
+
+    results = []
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        evaluation._run_ray(tasks, 2, None, results.append, work=dies_once)
+    finally:
+        ray.shutdown()
+    assert marker.exists()
+    assert sorted((r["set_index"], r["episode"]) for rows in results for r in rows) == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    evaluation._run_local(tasks[:1], 1, results.append)
+    assert results[-1] == next(rows for rows in results if rows[0]["set_index"] == 0)  # the rerun is the same set

@@ -1,13 +1,16 @@
 """The mission end to end on the shipped kinematic zoo: predict -> adapt -> execute.
 
-Predict-only must flag the misaligned pair; the Origin adapter (cached in the zoo)
-must raise its measured pair success by at least 30 points; the oracle's predicted
-pair success must agree with the measured one within 15 points on every pair.
+Predict-only must flag the misaligned pairs (each measured below 50 %); the shipped
+adaptations (cached in the zoo) must raise measured pair success by at least 30 points;
+the oracle's predicted pair success must agree with the measured one within 15 points
+on every pair.
 
 What the shipped zoo shows (see README): every pair is connected (R_i inside INIT_j)
-and three of four are not composable in the paper's sense (R_i outside O_j), yet only
-reach -> grasp fails often (~58 %): the other downstream policies generalise beyond
-their origin sets, which the competence estimator sees and the overlap estimators don't.
+and none is composable in the paper's sense (R_i outside O_j). Two pairs fail often:
+reach leaves the gripper at any yaw, grasp was trained pre-aligned; carry leaves the
+cup up to 0.47 m high, place was trained (and given time) for 0.10-0.14 m. The other
+downstream policies generalise beyond their origin sets, which the competence estimator
+sees and the overlap estimators don't.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ OPTIONS = ("reach", "grasp", "lift", "carry", "place")
 pytestmark = pytest.mark.skipif(
     not all((ZOO / o / "manifest.json").exists() for o in OPTIONS), reason="kinematic zoo not trained"
 )
-MISALIGNED = {("reach", "grasp")}
+MISALIGNED = {("reach", "grasp"), ("carry", "place")}
 EPISODES = 300
 
 
@@ -59,7 +62,7 @@ def test_connected_is_not_composable(prediction, measured):
         key = (pair.upstream, pair.downstream)
         assert pair.estimates["connected"].overlap >= 0.95, key  # TERM_i = INIT_j on real end states
         if key in MISALIGNED:
-            assert measured[key]["rate"] < 0.7, key
+            assert measured[key]["rate"] < 0.5, key
             assert pair.verdict == "not composable", key
             assert pair.estimates["coverage"].overlap < 0.2, key  # R_i is outside O_j (paper's definition)
         else:
@@ -72,17 +75,24 @@ def test_prediction_agrees_with_measurement(prediction, measured):
         assert abs(pair.predicted_success - measured[key]["rate"]) <= 0.15, (key, pair.predicted_success, measured[key])
 
 
-ORIGIN_REACH_GRASP = ZOO / "adapted" / "grasp__origin__reach-grasp"
+# (method, upstream, downstream) repairs shipped in the zoo; each is a cached adaptation a test only reads
+REPAIRS = [("origin", "reach", "grasp"), ("rm-centroid", "carry", "place")]
+BUDGET = 150_000
 
 
-@pytest.mark.skipif(not (ORIGIN_REACH_GRASP / "manifest.json").exists(),
-                    reason="not shipped yet: retread adapt reach grasp --method origin --budget 150000 --domain kinematic")
-def test_origin_adapter_repairs_a_misaligned_pair(library, measured):
-    adaptation = get_adapter("origin").adapt(library, "reach", "grasp", 150_000, measure_episodes=0)
+@pytest.mark.parametrize("method, upstream, downstream", REPAIRS)
+def test_shipped_repair_raises_pair_success_by_30_points(library, measured, method, upstream, downstream):
+    adapter = get_adapter(method)
+    variant = adapter.variant(upstream, downstream)
+    if not (ZOO / "adapted" / variant / "manifest.json").exists():
+        pytest.skip(f"not shipped yet: retread adapt {upstream} {downstream} --method {method} --budget {BUDGET} --domain {DOMAIN}")
+    adaptation = adapter.adapt(library, upstream, downstream, BUDGET, measure_episodes=0)
     assert adaptation.cached  # the shipped adaptation is reused, never retrained by a test
     assert adaptation.converged
-    after = measure_pair(library, ("reach", None), ("grasp", adaptation.variant), EPISODES, seed=5)
-    assert after["rate"] >= measured[("reach", "grasp")]["rate"] + 0.30
+    pair = [(upstream, None), (downstream, None)]
+    pair[0 if adapter.retrains == "upstream" else 1] = (adaptation.retrained, variant)
+    after = measure_pair(library, *pair, EPISODES, seed=5)
+    assert after["rate"] >= measured[(upstream, downstream)]["rate"] + 0.30
 
 
 def test_executor_runs_the_plan_and_checks_the_goal(library):

@@ -1,11 +1,12 @@
 """Repair a plan: choose and apply an adapter for every pair judged not composable.
 
 ``method="auto"`` picks, per pair, the adapter with the best predicted gain per
-training sample. The gain is what the oracle says the pair would reach once
-composable (the product of the two options' own success rates) minus what it
-predicts now; the cost is the sample count the zoo has measured for that method
-on that pair (cached adaptations), else the samples the retrained option needed
-to converge independently (its manifest), scaled down for warm starts.
+training sample. A converged adaptation already in the zoo costs nothing, and
+among those the highest measured pair success wins. Otherwise the gain is what
+the oracle says the pair would reach once composable (the product of the two
+options' own success rates) minus what it predicts now, and the cost is the
+samples the retrained option needed to converge independently (its manifest),
+scaled down for warm starts.
 """
 
 from __future__ import annotations
@@ -29,10 +30,17 @@ class Repair:
     reasons: list[str] = field(default_factory=list)
 
 
-def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None) -> tuple[float, str]:
-    cached = library.entry_path(adapter.retrained(pair.upstream, pair.downstream), adapter.variant(pair.upstream, pair.downstream, upstream_variant))
-    if (cached / "manifest.json").exists():
-        return 0.0, "already adapted (cached)"
+def _cached_manifest(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None) -> dict | None:
+    retrained = adapter.retrained(pair.upstream, pair.downstream)
+    path = library.entry_path(retrained, adapter.variant(pair.upstream, pair.downstream, upstream_variant)) / "manifest.json"
+    if not path.exists():
+        return None
+    manifest = library.entry(retrained, adapter.variant(pair.upstream, pair.downstream, upstream_variant)).manifest
+    return manifest if "after" in manifest else None  # interrupted before it was measured: as if not there
+
+
+def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction) -> tuple[float, str]:
+    """Samples an adaptation not yet in the zoo is expected to need."""
     retrained = library.entry(adapter.retrained(pair.upstream, pair.downstream)).manifest
     samples = retrained.get("samples_to_convergence") or retrained["steps"]
     if adapter.name == "origin-finetune":
@@ -41,20 +49,32 @@ def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction, ups
 
 
 def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str | None) -> tuple[Adapter, str]:
-    """The adapter with the highest predicted gain per sample, and a sentence saying why."""
+    """The adapter with the highest predicted gain per sample, and a sentence saying why.
+
+    Converged adaptations already in the zoo cost nothing more; among them the one with the
+    highest measured pair success wins. One that used its budget without converging is not
+    tried again. Otherwise: the oracle's predicted gain per estimated sample."""
     up, down = library.record(pair.upstream, upstream_variant), library.record(pair.downstream)
     target = up.own_success() * down.own_success()
     gain = max(0.0, target - pair.predicted_success)
-    best, best_score, why = None, -1.0, ""
+    best, best_score, why = None, (-1, -1.0), ""
     for adapter in ADAPTERS.values():
         if upstream_variant is not None and adapter.retrains == "upstream":
             continue  # cannot retrain an upstream that is itself an adaptation of another pair
-        cost, cost_why = estimated_cost(library, adapter, pair, upstream_variant)
-        score = float("inf") if cost == 0 else gain / cost
+        cached = _cached_manifest(library, adapter, pair, upstream_variant)
+        if cached is not None and not cached["converged"]:
+            continue
+        if cached is not None:
+            after = cached["after"]["measured"]["rate"]
+            score = (1, after)
+            reason = f"{adapter.name}: already adapted in the zoo, measured pair success {after:.0%} after repair"
+        else:
+            cost, cost_why = estimated_cost(library, adapter, pair)
+            score = (0, gain / cost)
+            reason = (f"{adapter.name}: predicted gain {gain:.0%} ({pair.predicted_success:.0%} -> {target:.0%}) "
+                      f"for {cost_why} samples")
         if score > best_score:
-            best, best_score = adapter, score
-            why = (f"{adapter.name}: predicted gain {gain:.0%} ({pair.predicted_success:.0%} -> {target:.0%}) "
-                   f"for {cost_why} samples")
+            best, best_score, why = adapter, score, reason
     return best, why
 
 

@@ -537,8 +537,8 @@ def place_distance(f):
 
 
 GRASP_HORIZON = 30
-#: place's trainer sized its time budget for its own starts (5-8 steps from just above the target);
-#: carry, which ignores height, leaves the cup up to 0.47 m high, 13-26 steps from placed
+#: place's trainer sized its time budget for its own starts, about twice the 5-8 steps they need from just
+#: above the target; carry, which ignores height, leaves the cup up to 0.47 m high, 13-26 steps from placed
 PLACE_HORIZON = 15
 
 # metres -> the range where tanh has slope: 0.1 m of error costs tanh(0.2)^2 = 0.04 per step

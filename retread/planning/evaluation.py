@@ -544,7 +544,8 @@ def _run_local(tasks: list[SetTask], workers: int, on_result: Callable[[list[dic
             raise
 
 
-def _run_ray(tasks: list[SetTask], workers: int, address: str | None, on_result: Callable[[list[dict]], None]) -> None:
+def _run_ray(tasks: list[SetTask], workers: int, address: str | None, on_result: Callable[[list[dict]], None],
+             work: Callable[[SetTask], list[dict]] = run_set) -> None:
     try:
         import ray
     except ImportError:
@@ -557,7 +558,7 @@ def _run_ray(tasks: list[SetTask], workers: int, address: str | None, on_result:
             ray.init(num_cpus=workers)
     try:
         # max_retries: a lost worker (crash, preempted node) loses only its set, which Ray runs again
-        remote = ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES)(run_set)
+        remote = ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES)(work)
         pending = [remote.remote(task) for task in tasks]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)

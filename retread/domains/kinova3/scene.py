@@ -44,12 +44,20 @@ CUP_RGBA = (0.1, 0.75, 0.2, 1.0)
 TARGET_RGBA = (0.1, 0.9, 0.2, 0.5)
 
 
+#: OSC output per step at |action| = 1: 5 cm (robosuite's default) and 0.1 rad. Robosuite's default 0.5 rad
+#: lets random exploration flip the gripper upwards within a few steps, and no option needs to turn fast.
+OSC_MAX_TRANSLATION = 0.05
+OSC_MAX_ROTATION = 0.1
+
+
 def kinova3_osc_config() -> dict:
     """Kinova3's default composite controller config with the arm part set to OSC_POSE."""
     config = load_composite_controller_config(robot="Kinova3")
     arm = config["body_parts"]["right"]
     arm["type"] = "OSC_POSE"
     arm["input_type"] = "delta"
+    arm["output_max"] = [OSC_MAX_TRANSLATION] * 3 + [OSC_MAX_ROTATION] * 3
+    arm["output_min"] = [-OSC_MAX_TRANSLATION] * 3 + [-OSC_MAX_ROTATION] * 3
     arm.setdefault("gripper", {"type": "GRIP"})
     return config
 

@@ -47,6 +47,8 @@ _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # time, qpos, qvel, act, warmst
 _OTHER, _ARM, _GRIPPER, _CUP, _TABLE = 0, 1, 2, 3, 4
 
 _BLAS_LIMITED = False
+#: relative vectors in the observation are in decimetres (metres x 10)
+REL_SCALE = 10.0
 
 
 def limit_blas_threads() -> None:
@@ -77,7 +79,7 @@ class Kinova3Simulator(Simulator):
     """Kinova Gen3 + Robotiq 85, OSC_POSE at 20 Hz, a cup and a target on a table.
 
     Actions: 7-D in [-1, 1] -- OSC delta position (x, y, z; 5 cm per step at
-    1.0), delta orientation (axis-angle; 0.5 rad per step at 1.0), and the
+    1.0), delta orientation (axis-angle; 0.1 rad per step at 1.0), and the
     gripper (> 0 closes, < 0 opens, by 0.2 of its range per step).
     """
 
@@ -155,8 +157,10 @@ class Kinova3Simulator(Simulator):
         self._action_low = self.action_space.low.astype(np.float64)
         self._action_high = self.action_space.high.astype(np.float64)
         # observation: arm joint sin/cos, joint vel, ee pos, ee quat (wxyz), finger qpos, finger qvel,
-        # table top xyz, target xyz, cup xyz, cup context -- paper V.A
-        bounds = [(14, 1.0), (7, 50.0), (3, 5.0), (4, 1.0), (6, np.pi), (6, 100.0), (9, 5.0), (1, 1.0)]
+        # table top xyz, target xyz, cup xyz, cup context -- paper V.A; then, as robosuite's own tasks do
+        # (gripper_to_cube_pos), the relative vectors every option steers by: grip site to cup, cup to
+        # target, in decimetres (REL_SCALE) so they span about the same range as the rest
+        bounds = [(14, 1.0), (7, 50.0), (3, 5.0), (4, 1.0), (6, np.pi), (6, 100.0), (9, 5.0), (1, 1.0), (6, 30.0)]
         high = np.concatenate([np.full(n, b) for n, b in bounds]).astype(np.float32)
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float32)
         self._obs_high = high
@@ -280,6 +284,8 @@ class Kinova3Simulator(Simulator):
                 target,
                 cup_pos,
                 (context,),
+                REL_SCALE * (ee_pos - cup_pos),
+                REL_SCALE * (cup_pos - target),
             ]
         ).astype(np.float32)
         np.clip(obs, -self._obs_high, self._obs_high, out=obs)  # only bites if the physics blew up

@@ -86,9 +86,8 @@ def make_place_policy(rotate: bool):
         ex, ey = _obs(o, "cup-target_x"), _obs(o, "cup-target_y")
         dyaw = _cup_target_dyaw(o) if rotate else 0.0
         turn = _clip(-dyaw / 0.2)
-        if _obs(o, "cup_z") > 0.015 or abs(dyaw) > 0.05:
-            down = -1.0 if abs(dyaw) < 0.3 else 0.0
-            return np.array(_toward([ex, ey]) + [down, turn, -1.0], dtype=np.float32)
+        if _obs(o, "cup_z") > 0.015 or abs(dyaw) > 0.05:  # descend and turn at once: place has 15 steps
+            return np.array(_toward([ex, ey]) + [-1.0, turn, -1.0], dtype=np.float32)
         return np.array([0, 0, 0, 0, 1.0], dtype=np.float32)  # low enough: let go
 
     return policy

@@ -20,6 +20,9 @@ default:
     gamma: 0.95
     train_freq: 1
     gradient_steps: 1
+  finetune_kwargs:  # warm starts (origin-finetune): act with the policy from step one, learn gently
+    learning_starts: 0
+    learning_rate: 0.0001
   policy_kwargs:
     net_arch: [128, 128]
 

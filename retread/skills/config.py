@@ -35,6 +35,9 @@ class TrainConfig:
     reward_scale: float = 1.0
     algo_kwargs: dict = field(default_factory=dict)
     policy_kwargs: dict = field(default_factory=dict)
+    # on top of algo_kwargs when the run warm-starts from a trained policy (origin-finetune): a random
+    # warm-up and the from-scratch learning rate were measured to wreck a good policy within 4 000 steps
+    finetune_kwargs: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return asdict(self)

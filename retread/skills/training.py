@@ -266,7 +266,10 @@ class _Trainer:
             model.set_random_seed(cfg.seed)
             model.tensorboard_log = str(self.run_dir / "tb")
             model.num_timesteps = 0  # this run's budget counts from here, not from the parent's steps
-            model.learning_starts = int(cfg.algo_kwargs.get("learning_starts", model.learning_starts))
+            tuning = {**cfg.algo_kwargs, **cfg.finetune_kwargs}
+            model.learning_starts = int(tuning.get("learning_starts", model.learning_starts))
+            model.learning_rate = tuning.get("learning_rate", model.learning_rate)
+            model._setup_lr_schedule()  # the optimisers read their rate from this schedule at every update
             return model
         return algo(
             "MlpPolicy",

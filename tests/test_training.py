@@ -112,3 +112,21 @@ def test_broken_yaml_names_the_file(tmp_path):
     typo.write_text("default:\n  total_stepz: 5\n")
     with pytest.raises(RetreadError, match="did you mean 'total_steps'"):
         resolve(typo, "lift")
+
+
+def test_warm_start_uses_the_finetune_settings(tmp_path, job):
+    """A warm-started run acts with its policy from step one and learns at the finetune rate."""
+    from dataclasses import replace
+
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from retread.skills.training import _Trainer
+
+    parent = tmp_path / "parent"
+    train(job, tiny_config(300, success_threshold=2.0), parent, progress=False, log=lambda _: None)
+    warm = replace(job, warm_start=parent / "model.zip")
+    config = tiny_config(300, finetune_kwargs={"learning_starts": 0, "learning_rate": 1e-5})
+    run = _Trainer(warm, config, tmp_path / "child", progress=False, log=lambda _: None)
+    model = run._new_model(DummyVecEnv([run._train_env]))
+    assert model.num_timesteps == 0 and model.learning_starts == 0
+    assert model.lr_schedule(1.0) == pytest.approx(1e-5)

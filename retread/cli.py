@@ -181,7 +181,7 @@ def evaluate_option_cmd(
 def evaluate_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
-    variants: str = typer.Option("independent", help="comma-separated: independent and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support)"),
+    variants: str = typer.Option("independent", help="comma-separated: independent, auto (the repair `run --method auto` picks per pair) and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support)"),
     sets: int = typer.Option(100, min=1, help="sets per sequence (the paper: 100)"),
     episodes_per_set: int = typer.Option(10, min=1, help="episodes per set (the paper: 10)"),
     seed: int = typer.Option(0),

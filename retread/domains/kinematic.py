@@ -78,7 +78,7 @@ CUP_HEIGHT = 0.09
 GRASP_CLOSE = 0.3  # fingers close on the cup when g drops below this
 RELEASE_OPEN = 0.5  # a held cup is released when g rises above this
 CLOSED = 0.5  # g below this counts as a closed gripper (pushes things)
-GRASP_RADIUS = 0.025
+GRASP_RADIUS = 0.012  # fingers close around the cup only this well centred; near (reach TERM) allows 0.02
 GRASP_DZ = (0.02, 0.07)
 GRASP_YAW_TOL = 0.25
 PUSH_RADIUS = 0.045
@@ -618,7 +618,9 @@ def grasp_origin(sim, rng):
 
 
 _AS_GRASPED = dict(radius=0.012, dz=(0.03, 0.06), yaw=0.12)  # how grasp leaves the cup in the hand
-_ANY_GRASP = dict(radius=GRASP_RADIUS, dz=GRASP_DZ, yaw=GRASP_YAW_TOL)  # any grasp the physics allows
+# the probes' in-hand offsets (broader than a grasp can now leave: the probes of the shipped lift,
+# carry and place were recorded with these)
+_ANY_GRASP = dict(radius=0.025, dz=GRASP_DZ, yaw=GRASP_YAW_TOL)
 
 
 def lift_origin(sim, rng):
@@ -673,8 +675,10 @@ def carry_probe(sim, rng):
 
 
 def place_probe(sim, rng):
+    """All of INIT: any height the gripper can hold the cup at above the target, not just low ones."""
     dx, dy = _disk(rng, ABOVE_TARGET * 0.999)
-    _stage_held(sim, rng, sim.tx + dx, sim.ty + dy, _u(rng, LIFTED, 0.2), _u(rng, -PI, PI), **_ANY_GRASP)
+    z = _u(rng, LIFTED, WORKSPACE_Z_MAX - GRASP_DZ[1])
+    _stage_held(sim, rng, sim.tx + dx, sim.ty + dy, z, _u(rng, -PI, PI), **_ANY_GRASP)
 
 
 ORIGIN_STAGERS = {"reach": reach_origin, "grasp": grasp_origin, "lift": lift_origin, "carry": carry_origin, "place": place_origin}

@@ -49,7 +49,8 @@ from retread.stats import wilson_interval
 
 SCHEMA_VERSION = 1
 INDEPENDENT = "independent"
-VARIANTS = (INDEPENDENT, *ADAPTERS)
+AUTO = "auto"  # per pair, the repair `retread run --method auto` would choose
+VARIANTS = (INDEPENDENT, AUTO, *ADAPTERS)
 BACKENDS = ("local", "ray")
 RAY_MAX_RETRIES = 2
 
@@ -161,6 +162,21 @@ def _check_cached(library: Library, pairs, method: str, budget: int) -> None:
         )
 
 
+def _check_cached_auto(library: Library, pairs) -> None:
+    """``auto`` without training: every pair judged not composable needs a converged repair in the zoo."""
+    from retread.adaptation.selection import choose_adapter
+
+    missing = []
+    for pair in pairs:
+        if pair.verdict != "composable" and "already adapted" not in choose_adapter(library, pair, None)[1]:
+            missing.append(f"{pair.upstream} → {pair.downstream}")
+    if missing:
+        raise RetreadError(
+            f"variant 'auto' has no converged repair in {library.root / 'adapted'} for {', '.join(missing)}: "
+            "adapt them with `retread adapt UPSTREAM DOWNSTREAM --method ...` (or evaluate with --train-missing)"
+        )
+
+
 def variant_mapping(library: Library, plan: Sequence[str], variant: str, *, budget: int = 50_000,
                     train_missing: bool = False, pairs=None, seed: int = 0, log=print) -> dict[str, str]:
     """option -> adapted zoo entry for ``variant`` (``independent``: none).
@@ -176,7 +192,10 @@ def variant_mapping(library: Library, plan: Sequence[str], variant: str, *, budg
         return {}
     pairs = pairs if pairs is not None else _pair_predictions(library, plan)
     if not train_missing:
-        _check_cached(library, pairs, variant, budget)
+        if variant == AUTO:
+            _check_cached_auto(library, pairs)
+        else:
+            _check_cached(library, pairs, variant, budget)
     return dict(repair(library, pairs, variant, budget, seed=seed, log=log).variants)
 
 

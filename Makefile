@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: setup
-	$(VENV)/bin/retread run pick_place --method none --episodes 100
+	$(VENV)/bin/retread run pick_place --method auto --episodes 100
 
 predict: setup
 	$(VENV)/bin/retread predict pick_place

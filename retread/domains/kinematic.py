@@ -78,7 +78,7 @@ CUP_HEIGHT = 0.09
 GRASP_CLOSE = 0.3  # fingers close on the cup when g drops below this
 RELEASE_OPEN = 0.5  # a held cup is released when g rises above this
 CLOSED = 0.5  # g below this counts as a closed gripper (pushes things)
-GRASP_RADIUS = 0.012  # fingers close around the cup only this well centred; near (reach TERM) allows 0.02
+GRASP_RADIUS = 0.025
 GRASP_DZ = (0.02, 0.07)
 GRASP_YAW_TOL = 0.25
 PUSH_RADIUS = 0.045
@@ -618,9 +618,7 @@ def grasp_origin(sim, rng):
 
 
 _AS_GRASPED = dict(radius=0.012, dz=(0.03, 0.06), yaw=0.12)  # how grasp leaves the cup in the hand
-# the probes' in-hand offsets (broader than a grasp can now leave: the probes of the shipped lift,
-# carry and place were recorded with these)
-_ANY_GRASP = dict(radius=0.025, dz=GRASP_DZ, yaw=GRASP_YAW_TOL)
+_ANY_GRASP = dict(radius=GRASP_RADIUS, dz=GRASP_DZ, yaw=GRASP_YAW_TOL)  # any grasp the physics allows
 
 
 def lift_origin(sim, rng):

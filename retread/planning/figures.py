@@ -179,7 +179,7 @@ def scatter_sets(groups: Mapping[str, tuple[np.ndarray, np.ndarray]], path: Path
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     rows = []
-    colors = {"result": "tab:red", "origin": "tab:green", "adapted": "tab:blue"}
+    colors = {"adapted": "tab:blue", "result": "tab:red", "origin": "tab:green"}  # "adapted" first: it qualifies the others
     palette = iter(["tab:red", "tab:green", "tab:blue", "tab:orange", "tab:purple", "tab:brown"])
     extent = []
     for label, (pos, quat) in groups.items():

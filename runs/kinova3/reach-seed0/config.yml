@@ -11,6 +11,9 @@ checkpoint_every: 10000
 confirm_episodes: 200
 eval_episodes: 30
 eval_every: 10000
+finetune_kwargs:
+  learning_rate: 0.0001
+  learning_starts: 0
 n_envs: 1
 policy_kwargs:
   net_arch:

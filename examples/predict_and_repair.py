@@ -5,12 +5,13 @@
 1. plan the task with GTPyhop;
 2. ask the oracle, without running anything, which adjacent options compose;
 3. measure what the independent options really do as a pair;
-4. repair the worst pair with the paper's Origin method (cached in the zoo after the first run);
+4. repair the worst pair with the adapter `auto` chooses (the shipped zoo has it cached);
 5. measure again.
 """
 
-from retread.adaptation.adapters import get_adapter, measure_pair
+from retread.adaptation.adapters import measure_pair
 from retread.adaptation.library import Library
+from retread.adaptation.selection import choose_adapter
 from retread.planning.predict import predict
 
 DOMAIN = "kinematic"
@@ -32,10 +33,15 @@ worst = min(prediction.pairs, key=lambda p: p.predicted_success)
 before = measure_pair(library, (worst.upstream, None), (worst.downstream, None), EPISODES, seed=1)
 print(f"\n{worst.upstream} -> {worst.downstream}: predicted {worst.predicted_success:.0%}, measured {before['rate']:.0%}")
 
-# 4. repair it: train a new downstream option from where the upstream one really ends
-adaptation = get_adapter("origin").adapt(library, worst.upstream, worst.downstream, BUDGET, measure_episodes=0)
-print(f"origin adaptation: {adaptation.samples} samples, converged={adaptation.converged}, cached={adaptation.cached}")
+# 4. repair it: the adapter with the best predicted gain per sample (a cached repair costs none)
+adapter, why = choose_adapter(library, worst, None)
+print(f"chosen: {why}")
+adaptation = adapter.adapt(library, worst.upstream, worst.downstream, BUDGET, measure_episodes=0)
+print(f"{adapter.name}: retrained {adaptation.retrained}, {adaptation.samples} samples, "
+      f"converged={adaptation.converged}, cached={adaptation.cached}")
 
-# 5. measure the repaired pair
-after = measure_pair(library, (worst.upstream, None), (worst.downstream, adaptation.variant), EPISODES, seed=1)
+# 5. measure the repaired pair, with the retrained option in its place
+pair = [(worst.upstream, None), (worst.downstream, None)]
+pair[0 if adaptation.retrained == worst.upstream else 1] = (adaptation.retrained, adaptation.variant)
+after = measure_pair(library, *pair, EPISODES, seed=1)
 print(f"after repair: measured {after['rate']:.0%} [{after['low']:.0%}, {after['high']:.0%}]")

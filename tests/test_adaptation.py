@@ -80,7 +80,7 @@ def test_auto_selection_says_why(library):
     from retread.planning.predict import predict
 
     pair = predict("pick_place", DOMAIN).pairs[0]
-    adapter, why = choose_adapter(library, pair, None)
+    adapter, why = choose_adapter(library, pair, None, budget=50_000)  # above the tiny runs' budgets: none is final
     assert adapter.name in ADAPTERS and adapter.name in why and "gain" in why
 
 
@@ -91,7 +91,11 @@ def test_auto_prefers_a_converged_repair_in_the_zoo_and_never_retries_a_failed_o
     pair = next(p for p in predict("pick_place", DOMAIN).pairs if (p.upstream, p.downstream) == ("reach", "grasp"))
     failed = get_adapter("rm-centroid").adapt(library, "reach", "grasp", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
     assert not failed.converged
-    assert choose_adapter(library, pair, None)[0].name != "rm-centroid"
+    adapter, why = choose_adapter(library, pair, None)  # no budget given: a failed run is final
+    assert adapter is None or adapter.name != "rm-centroid"
+    if adapter is None:  # every method already failed on this pair in this module's tiny runs
+        assert "larger --budget" in why
+    assert choose_adapter(library, pair, None, budget=TINY_BUDGET * 2)[0] is not None  # a larger budget resumes
     manifest_path = failed.entry.path / "manifest.json"
     original = manifest_path.read_text()
     try:

@@ -48,12 +48,14 @@ def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction) -> 
     return float(samples), f"~{samples} (independent training of {adapter.retrained(pair.upstream, pair.downstream)})"
 
 
-def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str | None) -> tuple[Adapter, str]:
+def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str | None,
+                   budget: int | None = None) -> tuple[Adapter | None, str]:
     """The adapter with the highest predicted gain per sample, and a sentence saying why.
 
     Converged adaptations already in the zoo cost nothing more; among them the one with the
-    highest measured pair success wins. One that used its budget without converging is not
-    tried again. Otherwise: the oracle's predicted gain per estimated sample."""
+    highest measured pair success wins. One that used its budget without converging is tried
+    again only with a larger ``budget`` (it resumes). Otherwise: the oracle's predicted gain
+    per estimated sample. ``None`` when every adapter has failed within ``budget``."""
     up, down = library.record(pair.upstream, upstream_variant), library.record(pair.downstream)
     target = up.own_success() * down.own_success()
     gain = max(0.0, target - pair.predicted_success)
@@ -63,7 +65,9 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
             continue  # cannot retrain an upstream that is itself an adaptation of another pair
         cached = _cached_manifest(library, adapter, pair, upstream_variant)
         if cached is not None and not cached["converged"]:
-            continue
+            if budget is None or budget <= cached["budget"]:
+                continue  # failed within this budget already
+            cached = None  # a larger budget resumes it
         if cached is not None:
             after = cached["after"]["measured"]["rate"]
             score = (1, after)
@@ -75,6 +79,9 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
                       f"for {cost_why} samples")
         if score > best_score:
             best, best_score, why = adapter, score, reason
+    if best is None:
+        why = (f"every adapter already used its budget on {pair.upstream} → {pair.downstream} without converging; "
+               "pass a larger --budget to resume them")
     return best, why
 
 
@@ -90,7 +97,10 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
             continue
         upstream_variant = out.variants.get(pair.upstream)
         if method == "auto":
-            adapter, why = choose_adapter(library, pair, upstream_variant)
+            adapter, why = choose_adapter(library, pair, upstream_variant, budget)
+            if adapter is None:
+                out.reasons.append(f"{pair.upstream} → {pair.downstream}: {why}; kept the independent options")
+                continue
         else:
             adapter, why = get_adapter(method), f"{method}: chosen by the caller"
         if upstream_variant is not None and adapter.retrains == "upstream":

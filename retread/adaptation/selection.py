@@ -32,10 +32,10 @@ class Repair:
 
 def _cached_manifest(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None) -> dict | None:
     retrained = adapter.retrained(pair.upstream, pair.downstream)
-    path = library.entry_path(retrained, adapter.variant(pair.upstream, pair.downstream, upstream_variant)) / "manifest.json"
-    if not path.exists():
+    variant = adapter.variant(pair.upstream, pair.downstream, upstream_variant)
+    if not library.has(retrained, variant):
         return None
-    manifest = library.entry(retrained, adapter.variant(pair.upstream, pair.downstream, upstream_variant)).manifest
+    manifest = library.entry(retrained, variant).manifest
     return manifest if "after" in manifest else None  # interrupted before it was measured: as if not there
 
 

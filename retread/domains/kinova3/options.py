@@ -190,10 +190,17 @@ GRIPPER_SHAPING = 0.05
 TILT_SHAPING = 0.10
 
 
+#: reach's shaping funnels the approach from above: the grip site should be this much higher above the
+#: grasp point per metre it is still away horizontally (45 degrees). A straight line to the grasp point
+#: sweeps the open fingers into the cup's side or the table: measured, those ended 8 of 12 episodes.
+APPROACH_SLOPE = 1.0
+
+
 def reach_distance(f):
-    """To the grasp point, plus how far the gripper is from open and from pointing down."""
+    """To the grasp point down a cone from above, plus how far the gripper is from open and from pointing down."""
+    h, dz = ee_to_grasp(f)
     return (
-        ee_to_grasp_distance(f)
+        np.sqrt(h**2 + (dz - APPROACH_SLOPE * h) ** 2)
         + GRIPPER_SHAPING * np.clip(1.0 - f["gripper"], 0.0, 1.0)
         + TILT_SHAPING * (1.0 - np.clip(ee_down_cos(f), 0.0, 1.0))
     )

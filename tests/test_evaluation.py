@@ -407,3 +407,16 @@ def test_ray_reruns_a_set_whose_worker_died(zoo, tmp_path):
     assert sorted((r["set_index"], r["episode"]) for rows in results for r in rows) == [(0, 0), (0, 1), (1, 0), (1, 1)]
     evaluation._run_local(tasks[:1], 1, results.append)
     assert results[-1] == next(rows for rows in results if rows[0]["set_index"] == 0)  # the rerun is the same set
+
+
+@pytest.mark.skipif(not (SHIPPED / "adapted" / "grasp__origin-finetune__reach-grasp" / "manifest.json").exists(),
+                    reason="the reach -> grasp repair is not shipped")
+def test_auto_variant_runs_the_shipped_repairs_and_names_missing_ones(tmp_path):
+    zoo = copy_zoo(tmp_path / "zoo", ("reach", "grasp"))
+    kw = dict(chain=("reach", "grasp"), variants=("auto",), sets=1, episodes_per_set=2, seed=7, workers=1, zoo=zoo)
+    with pytest.raises(RetreadError, match="variant 'auto' has no converged repair .* for reach → grasp"):
+        evaluate(ledger=tmp_path / "a.sqlite", **kw)
+    name = "grasp__origin-finetune__reach-grasp"
+    shutil.copytree(SHIPPED / "adapted" / name, zoo / "adapted" / name)
+    report = evaluate(ledger=tmp_path / "b.sqlite", **kw)
+    assert report.models["auto"]["grasp"]["variant"] == name

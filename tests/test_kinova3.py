@@ -23,6 +23,7 @@ from retread.domains.kinova3.constants import (
     CUP_HALF_HEIGHT,
     CUP_MASS,
     CUP_RADIUS,
+    EE_DOWN_QUAT,
     MIN_SEPARATION,
     TABLE_OFFSET,
 )
@@ -117,6 +118,28 @@ def test_scenes_place_cup_and_target_apart_and_draw_context(sim):
         assert sim.observation().shape == sim.observation_space.shape
         assert sim.observation().dtype == np.float32
     assert contexts == {-1, 0, 1}
+
+
+def test_observation_ends_with_the_relative_vectors_in_decimetres(sim):
+    from retread.domains.kinova3.simulator import REL_SCALE
+
+    sim.new_scene(np.random.default_rng(3))
+    f, obs = view(sim.features()), sim.observation()
+    np.testing.assert_allclose(obs[-6:-3], REL_SCALE * (f["ee_pos"] - f["cup_pos"]), atol=1e-5)
+    np.testing.assert_allclose(obs[-3:], REL_SCALE * (f["cup_pos"] - f["target_pos"]), atol=1e-5)
+
+
+def test_reach_shaping_funnels_the_approach_from_above():
+    """At the same distance from the grasp point, coming from above is closer than coming from the side."""
+    f = np.zeros(LAYOUT.size)
+    v = view(f)
+    f[LAYOUT.slice("ee_quat")] = EE_DOWN_QUAT
+    f[LAYOUT.slice("gripper")] = 1.0
+    side, above = f.copy(), f.copy()
+    side[LAYOUT.slice("ee_pos")] = [0.1, 0.0, 0.0]
+    above[LAYOUT.slice("ee_pos")] = [0.0707, 0.0, 0.0707]
+    assert opts.reach_distance(view(above)) < opts.reach_distance(view(side))
+    assert opts.reach_distance(v) == pytest.approx(0.0, abs=1e-5)
 
 
 def test_new_scene_is_reproducible_from_the_rng(sim):

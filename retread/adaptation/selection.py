@@ -39,6 +39,17 @@ def _cached_manifest(library: Library, adapter: Adapter, pair: PairPrediction, u
     return manifest if "after" in manifest else None  # interrupted before it was measured: as if not there
 
 
+def has_converged_repair(library: Library, pair: PairPrediction, upstream_variant: str | None = None) -> bool:
+    """Whether the zoo already holds a converged adaptation of this pair (``auto`` then trains nothing)."""
+    for adapter in ADAPTERS.values():
+        if upstream_variant is not None and adapter.retrains == "upstream":
+            continue
+        cached = _cached_manifest(library, adapter, pair, upstream_variant)
+        if cached is not None and cached["converged"]:
+            return True
+    return False
+
+
 def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction) -> tuple[float, str]:
     """Samples an adaptation not yet in the zoo is expected to need."""
     retrained = library.entry(adapter.retrained(pair.upstream, pair.downstream)).manifest

@@ -164,12 +164,10 @@ def _check_cached(library: Library, pairs, method: str, budget: int) -> None:
 
 def _check_cached_auto(library: Library, pairs) -> None:
     """``auto`` without training: every pair judged not composable needs a converged repair in the zoo."""
-    from retread.adaptation.selection import choose_adapter
+    from retread.adaptation.selection import has_converged_repair
 
-    missing = []
-    for pair in pairs:
-        if pair.verdict != "composable" and "already adapted" not in choose_adapter(library, pair, None)[1]:
-            missing.append(f"{pair.upstream} → {pair.downstream}")
+    missing = [f"{p.upstream} → {p.downstream}" for p in pairs
+               if p.verdict != "composable" and not has_converged_repair(library, p)]
     if missing:
         raise RetreadError(
             f"variant 'auto' has no converged repair in {library.root / 'adapted'} for {', '.join(missing)}: "

@@ -29,6 +29,7 @@ from retread.domains.kinova3.constants import (
 )
 from retread.domains.kinova3.options import LAYOUT
 from retread.errors import RetreadError
+from retread.skills.option import TERM_BONUS
 
 pytestmark = pytest.mark.robosuite
 
@@ -547,7 +548,10 @@ def test_random_policy_smoke(domain, sim, option):
         assert env.observation_space.contains(obs)
         assert np.isfinite(reward)
         if info["violation"] is None:
-            assert -1.0 <= reward <= 1000.0  # -tanh(dist)^2 (+ TERM bonus)
+            # -tanh(dist)^2, + TERM bonus, + potential-based progress: a step moves the shaping distance by
+            # at most ~0.15 (5 cm of OSC motion plus the gripper and tilt terms)
+            slack = env.option_spec.progress_weight * 0.15
+            assert -1.0 - slack <= reward <= TERM_BONUS + slack
         assert info["violation"] in (None, "maintenance", "collision", "cup_tipped", "cup_off_table")
         if terminated or truncated:
             ends += 1

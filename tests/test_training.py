@@ -79,6 +79,27 @@ def test_existing_checkpoint_needs_resume(tmp_path, job):
         train(job, tiny_config(600), run, progress=False, log=lambda _: None)
 
 
+def test_a_run_directory_in_use_is_refused(tmp_path, job):
+    """Two trainers writing one run would interleave checkpoints; the second is refused before any work."""
+    import subprocess
+    import sys
+
+    run = tmp_path / "run"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", f"from retread.skills.io import exclusive_dir\nwith exclusive_dir({str(run)!r}):\n print('held', flush=True)\n input()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(RetreadError, match=f"pid {holder.pid}"):
+            train(job, tiny_config(300), run, progress=False, log=lambda _: None)
+        assert not (run / "checkpoint").exists()
+    finally:
+        holder.communicate("\n")
+    # the lock dies with its holder
+    train(job, tiny_config(300, success_threshold=2.0), run, progress=False, log=lambda _: None)
+
+
 def test_manifest_hash_mismatch_is_detected(tmp_path, job):
     run = tmp_path / "run"
     train(job, tiny_config(300, success_threshold=2.0), run, progress=False, log=lambda _: None)

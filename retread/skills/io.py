@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import json
 import os
 import tempfile
 from pathlib import Path
 from typing import Iterator
+
+from retread.errors import RetreadError
 
 
 @contextlib.contextmanager
@@ -51,3 +54,28 @@ def sha256_file(path: str | os.PathLike) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+@contextlib.contextmanager
+def exclusive_dir(folder: str | os.PathLike, what: str = "trained") -> Iterator[None]:
+    """Hold ``folder/.lock`` while working in it, so a second process cannot write the same run.
+
+    The lock is an ``flock``: the kernel drops it when the holder dies, so a killed run never
+    leaves a stale lock behind.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            raise RetreadError(
+                f"{folder} is being {what} by pid {holder}; wait for it to finish or stop it (nothing was changed)"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(str(os.getpid()))
+        handle.flush()
+        yield

@@ -33,7 +33,7 @@ from retread.errors import RetreadError
 from retread.skills.checkpoint import algorithm, load_model, save_model
 from retread.skills.config import TrainConfig
 from retread.skills.features import FeatureLayout
-from retread.skills.io import atomic_path, sha256_file, write_bytes_atomic, write_json_atomic
+from retread.skills.io import atomic_path, exclusive_dir, sha256_file, write_bytes_atomic, write_json_atomic
 from retread.skills.option import SB3Policy
 from retread.skills.rollout import episodes_set, merge_sets, rollout, success_rate
 from retread.skills.samples import SampleSet
@@ -400,6 +400,7 @@ def train(
     random.seed(config.seed)
     np.random.seed(config.seed)
     torch.manual_seed(config.seed)
-    return _Trainer(job, config, Path(run_dir), progress, log).run(resume)
+    with exclusive_dir(run_dir):
+        return _Trainer(job, config, Path(run_dir), progress, log).run(resume)
 
 

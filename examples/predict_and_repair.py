@@ -41,7 +41,5 @@ print(f"{adapter.name}: retrained {adaptation.retrained}, {adaptation.samples} s
       f"converged={adaptation.converged}, cached={adaptation.cached}")
 
 # 5. measure the repaired pair, with the retrained option in its place
-pair = [(worst.upstream, None), (worst.downstream, None)]
-pair[0 if adaptation.retrained == worst.upstream else 1] = (adaptation.retrained, adaptation.variant)
-after = measure_pair(library, *pair, EPISODES, seed=1)
+after = measure_pair(library, *adaptation.pair_options(), EPISODES, seed=1)
 print(f"after repair: measured {after['rate']:.0%} [{after['low']:.0%}, {after['high']:.0%}]")

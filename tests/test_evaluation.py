@@ -219,7 +219,7 @@ def force_not_composable(monkeypatch):
 @needs_chain
 def test_missing_adaptation_names_retread_adapt(zoo, tmp_path, monkeypatch):
     force_not_composable(monkeypatch)
-    with pytest.raises(RetreadError, match=r"`retread adapt grasp lift --method origin --budget 1234 --domain kinematic`.*--train-missing"):
+    with pytest.raises(RetreadError, match=r"`retread adapt grasp lift --method origin --budget 1234 --seed 0 --domain kinematic`.*--train-missing"):
         run(zoo, tmp_path / "e.sqlite", variants=["independent", "origin"], budget=1234)
     with pytest.raises(RetreadError, match=r"retread adapt grasp lift --method rm-density"):
         run(zoo, tmp_path / "e.sqlite", variants=["rm-density"])
@@ -414,7 +414,8 @@ def test_ray_reruns_a_set_whose_worker_died(zoo, tmp_path):
 def test_auto_variant_runs_the_shipped_repairs_and_names_missing_ones(tmp_path):
     zoo = copy_zoo(tmp_path / "zoo", ("reach", "grasp"))
     kw = dict(chain=("reach", "grasp"), variants=("auto",), sets=1, episodes_per_set=2, seed=7, workers=1, zoo=zoo)
-    with pytest.raises(RetreadError, match="variant 'auto' has no converged repair .* for reach → grasp"):
+    # without a cached repair, auto names the adapter it would train (the best predicted gain per sample)
+    with pytest.raises(RetreadError, match=r"variant 'auto' needs adaptations .*`retread adapt reach grasp --method origin-finetune"):
         evaluate(ledger=tmp_path / "a.sqlite", **kw)
     name = "grasp__origin-finetune__reach-grasp"
     shutil.copytree(SHIPPED / "adapted" / name, zoo / "adapted" / name)

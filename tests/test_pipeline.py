@@ -93,9 +93,7 @@ def test_shipped_repair_raises_pair_success_by_30_points(library, measured, meth
     assert adaptation.cached  # the shipped adaptation is reused, never retrained by a test
     if not adaptation.converged:
         pytest.skip(f"{variant} used its {adaptation.samples} samples without converging (shipped as a partial policy)")
-    pair = [(upstream, None), (downstream, None)]
-    pair[0 if adapter.retrains == "upstream" else 1] = (adaptation.retrained, variant)
-    after = measure_pair(library, *pair, EPISODES, seed=5)
+    after = measure_pair(library, *adaptation.pair_options(), EPISODES, seed=5)
     assert after["rate"] >= measured[(upstream, downstream)]["rate"] + 0.30
 
 

@@ -51,9 +51,22 @@ class Adaptation:
     entry: ZooEntry
     cached: bool = False
     note: str = ""
+    upstream_variant: str | None = None  # the adapted upstream this pair chains from, if any
+
+    def pair_options(self) -> tuple[tuple[str, str | None], tuple[str, str | None]]:
+        """The repaired pair as (option, zoo variant) for upstream and downstream, as :func:`measure_pair` takes it."""
+        return pair_options(self.upstream, self.downstream, self.upstream_variant, self.retrained, self.variant)
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k != "entry"} | {"path": str(self.entry.path)}
+
+
+def pair_options(upstream: str, downstream: str, upstream_variant: str | None = None,
+                 retrained: str | None = None, variant: str | None = None):
+    """(option, variant) of both sides of a pair, with ``variant`` in place of whichever side was ``retrained``."""
+    up_variant = variant if retrained == upstream else upstream_variant
+    down_variant = variant if retrained == downstream else None
+    return (upstream, up_variant), (downstream, down_variant)
 
 
 @dataclass
@@ -102,13 +115,12 @@ class Adapter(ABC):
                 f"random steps and evaluates every {config.eval_every}; use --budget {minimum} or more"
             )
         variant = self.variant(upstream, downstream, upstream_variant)
-        parents = {upstream: library.entry(upstream, upstream_variant).manifest["files"]["model.zip"],
-                   downstream: library.entry(downstream).manifest["files"]["model.zip"]}
-        cached = self._cached(library, variant, parents, budget)
+        cached = self.reusable(library, upstream, downstream, upstream_variant, budget)
         if cached is not None:
             m = cached.manifest
             return Adaptation(self.name, upstream, downstream, m["option"], variant, m["steps"], m["converged"], m["curve"],
-                              m["before"], m["after"], cached, cached=True, note="reused from the zoo")
+                              m["before"], m["after"], cached, cached=True, note="reused from the zoo",
+                              upstream_variant=upstream_variant)
         before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
         run_dir = default_run_dir(domain, variant, seed)
         log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
@@ -119,9 +131,8 @@ class Adapter(ABC):
         entry = publish(run_dir, library.root / "adapted" / variant, {
             "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
             "upstream_variant": upstream_variant,
-            "budget": budget, "parents": parents,
-            "command": f"retread adapt {upstream} {downstream} --method {self.name} --budget {budget} --seed {seed} --domain {domain.name}"
-                       + (f" --upstream-variant {upstream_variant}" if upstream_variant else ""),
+            "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant),
+            "command": self.command(library, upstream, downstream, budget, seed, upstream_variant),
         })
         after = self._pair_quality(ctx, library, upstream, downstream, variant, measure_episodes, seed)
         manifest = entry.manifest | {"before": before, "after": after}
@@ -129,25 +140,47 @@ class Adapter(ABC):
         entry = read_entry(entry.path)
         note = "" if result.converged else "did not converge within the budget: kept as a partial policy, marked converged=false, never used as converged"
         return Adaptation(self.name, upstream, downstream, retrained, variant, result.steps,
-                          result.converged, result.curve, before, after, entry, note=note)
+                          result.converged, result.curve, before, after, entry, note=note, upstream_variant=upstream_variant)
 
     def retrained(self, upstream: str, downstream: str) -> str:
         return upstream if self.retrains == "upstream" else downstream
 
-    def _cached(self, library: Library, variant: str, parents: dict, budget: int) -> ZooEntry | None:
-        path = library.root / "adapted" / variant
-        if not (path / "manifest.json").exists():
+    def command(self, library: Library, upstream: str, downstream: str, budget: int, seed: int = 0,
+                upstream_variant: str | None = None) -> str:
+        """The ``retread adapt`` command that makes (or resumes) this adaptation."""
+        return (f"retread adapt {upstream} {downstream} --method {self.name} --budget {budget} --seed {seed} "
+                f"--domain {library.domain.name}" + (f" --upstream-variant {upstream_variant}" if upstream_variant else ""))
+
+    @staticmethod
+    def parents(library: Library, upstream: str, downstream: str, upstream_variant: str | None) -> dict:
+        """SHA-256 of the two policies an adaptation is made from: a cached one counts only for these."""
+        return {upstream: library.entry(upstream, upstream_variant).manifest["files"]["model.zip"],
+                downstream: library.entry(downstream).manifest["files"]["model.zip"]}
+
+    def cached(self, library: Library, upstream: str, downstream: str, upstream_variant: str | None = None) -> ZooEntry | None:
+        """This pair's adaptation in the zoo, if it was made from the zoo's current parents and measured."""
+        variant = self.variant(upstream, downstream, upstream_variant)
+        retrained = self.retrained(upstream, downstream)
+        if not library.has(retrained, variant) or (upstream_variant is not None and not library.has(upstream, upstream_variant)):
             return None
-        entry = read_entry(path)
+        entry = library.entry(retrained, variant)
         m = entry.manifest
-        if m.get("parents") != parents or "after" not in m:
+        if m.get("parents") != self.parents(library, upstream, downstream, upstream_variant) or "after" not in m:
             return None  # made from other parents, or interrupted before it was measured
-        return entry if m["converged"] or m["budget"] >= budget else None
+        return entry
+
+    def reusable(self, library: Library, upstream: str, downstream: str, upstream_variant: str | None,
+                 budget: int) -> ZooEntry | None:
+        """The cached adaptation :meth:`adapt` returns without training: converged, or failed within ``budget``."""
+        entry = self.cached(library, upstream, downstream, upstream_variant)
+        if entry is None:
+            return None
+        return entry if entry.manifest["converged"] or entry.manifest["budget"] >= budget else None
 
     def _pair_quality(self, ctx: AdaptContext, library: Library, upstream: str, downstream: str, variant: str | None,
                       episodes: int, seed: int) -> dict:
-        up_variant = variant if variant and self.retrains == "upstream" else ctx.upstream_variant
-        down_variant = variant if variant and self.retrains == "downstream" else None
+        (_, up_variant), (_, down_variant) = pair_options(upstream, downstream, ctx.upstream_variant,
+                                                          self.retrained(upstream, downstream) if variant else None, variant)
         up_record, down_record = library.record(upstream, up_variant), library.record(downstream, down_variant)
         predicted = ctx.oracle.pair(up_record, down_record)
         # an adapted upstream starts where it was trained to: its own origin set, not the stager

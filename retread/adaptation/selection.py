@@ -28,26 +28,7 @@ class Repair:
     variants: dict[str, str] = field(default_factory=dict)  # option -> adapted zoo entry used in execution
     adaptations: list[Adaptation] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)
-
-
-def _cached_manifest(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None) -> dict | None:
-    retrained = adapter.retrained(pair.upstream, pair.downstream)
-    variant = adapter.variant(pair.upstream, pair.downstream, upstream_variant)
-    if not library.has(retrained, variant):
-        return None
-    manifest = library.entry(retrained, variant).manifest
-    return manifest if "after" in manifest else None  # interrupted before it was measured: as if not there
-
-
-def has_converged_repair(library: Library, pair: PairPrediction, upstream_variant: str | None = None) -> bool:
-    """Whether the zoo already holds a converged adaptation of this pair (``auto`` then trains nothing)."""
-    for adapter in ADAPTERS.values():
-        if upstream_variant is not None and adapter.retrains == "upstream":
-            continue
-        cached = _cached_manifest(library, adapter, pair, upstream_variant)
-        if cached is not None and cached["converged"]:
-            return True
-    return False
+    missing: list[str] = field(default_factory=list)  # ``retread adapt`` commands still to run (``train=False``)
 
 
 def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction) -> tuple[float, str]:
@@ -74,7 +55,8 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
     for adapter in ADAPTERS.values():
         if upstream_variant is not None and adapter.retrains == "upstream":
             continue  # cannot retrain an upstream that is itself an adaptation of another pair
-        cached = _cached_manifest(library, adapter, pair, upstream_variant)
+        entry = adapter.cached(library, pair.upstream, pair.downstream, upstream_variant)
+        cached = entry.manifest if entry is not None else None
         if cached is not None and not cached["converged"]:
             if budget is None or budget <= cached["budget"]:
                 continue  # failed within this budget already
@@ -97,8 +79,12 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
 
 
 def repair(library: Library, pairs: list[PairPrediction], method: str, budget: int, *, seed: int = 0,
-           measure_episodes: int = 100, log=print) -> Repair:
-    """Adapt, left to right, each pair the oracle calls not composable."""
+           measure_episodes: int = 100, train: bool = True, log=print) -> Repair:
+    """Adapt, left to right, each pair the oracle calls not composable.
+
+    With ``train=False`` nothing is trained: an adaptation the zoo cannot supply goes into
+    ``missing`` as the command that makes it, and later pairs are named as if it had converged.
+    """
     choose("method", method, METHODS)
     out = Repair()
     if method == "none":
@@ -117,6 +103,10 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
         if upstream_variant is not None and adapter.retrains == "upstream":
             # the upstream was already replaced by the previous pair's repair; retraining it again would undo that
             out.reasons.append(f"{pair.upstream} → {pair.downstream}: skipped ({pair.upstream} is already adapted)")
+            continue
+        if not train and adapter.reusable(library, pair.upstream, pair.downstream, upstream_variant, budget) is None:
+            out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, upstream_variant))
+            out.variants[adapter.retrained(pair.upstream, pair.downstream)] = adapter.variant(pair.upstream, pair.downstream, upstream_variant)
             continue
         adaptation = adapter.adapt(library, pair.upstream, pair.downstream, budget, seed=seed,
                                    upstream_variant=upstream_variant, measure_episodes=measure_episodes, log=log)

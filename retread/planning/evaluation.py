@@ -40,7 +40,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from retread.adaptation.adapters import ADAPTERS, get_adapter
+from retread.adaptation.adapters import ADAPTERS
 from retread.adaptation.library import Library
 from retread.errors import RetreadError, choose
 from retread.planning import htn
@@ -126,55 +126,6 @@ def _pair_predictions(library: Library, plan: Sequence[str]):
     return [oracle.pair(a, b) for a, b in zip(records, records[1:])]
 
 
-def _adapt_command(library: Library, method: str, upstream: str, downstream: str, budget: int, upstream_variant: str | None) -> str:
-    return (f"retread adapt {upstream} {downstream} --method {method} --budget {budget} --domain {library.domain.name}"
-            + (f" --upstream-variant {upstream_variant}" if upstream_variant else ""))
-
-
-def _check_cached(library: Library, pairs, method: str, budget: int) -> None:
-    """Walk the pairs as :func:`repair` would; raise naming every ``retread adapt`` still to run."""
-    adapter = get_adapter(method)
-    variants: dict[str, str] = {}
-    missing = []
-    for pair in pairs:
-        if pair.verdict == "composable":
-            continue
-        upstream_variant = variants.get(pair.upstream)
-        if upstream_variant is not None and adapter.retrains == "upstream":
-            continue
-        name = adapter.variant(pair.upstream, pair.downstream, upstream_variant)
-        retrained = adapter.retrained(pair.upstream, pair.downstream)
-        cached = None
-        if library.has(retrained, name) and (upstream_variant is None or library.has(pair.upstream, upstream_variant)):
-            parents = {pair.upstream: library.entry(pair.upstream, upstream_variant).manifest["files"]["model.zip"],
-                       pair.downstream: library.entry(pair.downstream).manifest["files"]["model.zip"]}
-            cached = adapter._cached(library, name, parents, budget)
-        if cached is None:
-            missing.append(_adapt_command(library, method, pair.upstream, pair.downstream, budget, upstream_variant))
-            variants[retrained] = name  # assume it will converge, to name the chained commands after it
-        elif cached.manifest["converged"]:
-            variants[retrained] = name
-    if missing:
-        raise RetreadError(
-            f"variant {method!r} needs adaptations that are not in {library.root / 'adapted'}: "
-            + "; ".join(f"`{c}`" for c in missing)
-            + " (or evaluate with --train-missing to train them first)"
-        )
-
-
-def _check_cached_auto(library: Library, pairs) -> None:
-    """``auto`` without training: every pair judged not composable needs a converged repair in the zoo."""
-    from retread.adaptation.selection import has_converged_repair
-
-    missing = [f"{p.upstream} → {p.downstream}" for p in pairs
-               if p.verdict != "composable" and not has_converged_repair(library, p)]
-    if missing:
-        raise RetreadError(
-            f"variant 'auto' has no converged repair in {library.root / 'adapted'} for {', '.join(missing)}: "
-            "adapt them with `retread adapt UPSTREAM DOWNSTREAM --method ...` (or evaluate with --train-missing)"
-        )
-
-
 def variant_mapping(library: Library, plan: Sequence[str], variant: str, *, budget: int = 50_000,
                     train_missing: bool = False, pairs=None, seed: int = 0, log=print) -> dict[str, str]:
     """option -> adapted zoo entry for ``variant`` (``independent``: none).
@@ -189,12 +140,14 @@ def variant_mapping(library: Library, plan: Sequence[str], variant: str, *, budg
     if variant == INDEPENDENT:
         return {}
     pairs = pairs if pairs is not None else _pair_predictions(library, plan)
-    if not train_missing:
-        if variant == AUTO:
-            _check_cached_auto(library, pairs)
-        else:
-            _check_cached(library, pairs, variant, budget)
-    return dict(repair(library, pairs, variant, budget, seed=seed, log=log).variants)
+    fixes = repair(library, pairs, variant, budget, seed=seed, train=train_missing, log=log)
+    if fixes.missing:
+        raise RetreadError(
+            f"variant {variant!r} needs adaptations that are not in {library.root / 'adapted'}: "
+            + "; ".join(f"`{c}`" for c in fixes.missing)
+            + " (or evaluate with --train-missing to train them first)"
+        )
+    return dict(fixes.variants)
 
 
 def model_table(library: Library, plan: Sequence[str], mapping: Mapping[str, str]) -> dict[str, dict]:

@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/evaluation_throughput.py                     # kinematic, local process pool
     .venv/bin/python benchmarks/evaluation_throughput.py --backend ray --strict
+    .venv/bin/python benchmarks/evaluation_throughput.py --domain kinova3 --chain reach,grasp --sets 4
 
 Runs the same evaluation (the paper's protocol on the shipped zoo, independent
 options, every start option) into a fresh ledger once per worker count and
@@ -24,7 +25,7 @@ from retread.planning.evaluation import evaluate
 def episodes_per_second(workers: int, args, ledger: Path) -> float:
     start = time.perf_counter()
     report = evaluate(args.task, args.domain, sets=args.sets, episodes_per_set=args.episodes_per_set, seed=args.seed,
-                      ledger=ledger, backend=args.backend, workers=workers, log=lambda _: None)
+                      ledger=ledger, backend=args.backend, workers=workers, chain=args.chain, log=lambda _: None)
     elapsed = time.perf_counter() - start
     episodes = args.sets * args.episodes_per_set * (len(report.plan) - 1)  # one chain per start option (all but the last)
     return episodes / elapsed
@@ -38,6 +39,8 @@ def main() -> None:
     parser.add_argument("--sets", type=int, default=50, help="enough that starting the worker processes does not dominate")
     parser.add_argument("--episodes-per-set", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--chain", type=lambda s: s.split(","), default=None,
+                        help="comma-separated options to chain instead of the task's plan (e.g. reach,grasp)")
     parser.add_argument("--strict", action="store_true", help="exit 1 if 2 workers are below 1.8x one")
     args = parser.parse_args()
 

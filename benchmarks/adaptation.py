@@ -12,6 +12,8 @@ written as a bar chart PNG (+ CSV) beside the table.
     nohup .venv/bin/python benchmarks/adaptation.py --domain kinematic --run \\
         --pairs reach-grasp carry-place --methods origin origin-finetune rm-centroid rm-density \\
         --budget 150000 > logs/bench-adaptation.log 2>&1 &
+
+Two runners with the same list share it: each skips the adaptation the other is training.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 from retread.adaptation.adapters import get_adapter
 from retread.adaptation.library import Library
 from retread.domains import get_domain
+from retread.errors import RunInUseError
 from retread.planning.figures import training_samples_bars
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -79,8 +82,12 @@ def main() -> None:
         for pair in args.pairs:
             upstream, downstream = pair.split("-")
             for method in args.methods:
-                result = get_adapter(method).adapt(library, upstream, downstream, args.budget, seed=args.seed,
-                                                   measure_episodes=args.episodes)
+                try:
+                    result = get_adapter(method).adapt(library, upstream, downstream, args.budget, seed=args.seed,
+                                                       measure_episodes=args.episodes)
+                except RunInUseError as busy:  # another runner has it: two runners can share one queue
+                    print(f"{pair} {method}: skipped, {busy}", flush=True)
+                    continue
                 print(f"{pair} {method}: {result.samples} samples, converged={result.converged}"
                       f"{' (cached)' if result.cached else ''}", flush=True)
     rows = adapted_rows(library)

@@ -13,6 +13,10 @@ class RetreadError(Exception):
     """Bad input or a missing/corrupt artifact; the message names the fix."""
 
 
+class RunInUseError(RetreadError):
+    """Another process is training in the same run directory (a queue runner skips it and moves on)."""
+
+
 def did_you_mean(kind: str, name: str, choices: Iterable[str]) -> RetreadError:
     choices = sorted(choices)
     close = difflib.get_close_matches(name, choices, n=1)

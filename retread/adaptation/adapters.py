@@ -30,7 +30,7 @@ from retread.domains.base import Mixture, OwnOrigin, StatePool
 from retread.domains.chain import measure_chain
 from retread.domains.training import default_run_dir, option_config, option_job
 from retread.errors import RetreadError, choose
-from retread.skills.io import write_json_atomic
+from retread.skills.io import exclusive_dir, write_json_atomic
 from retread.skills.training import TrainingJob, TrainResult, train
 from retread.skills.zoo import ZooEntry, publish, read_entry
 from retread.stats import rate_with_interval
@@ -121,22 +121,22 @@ class Adapter(ABC):
             return Adaptation(self.name, upstream, downstream, m["option"], variant, m["steps"], m["converged"], m["curve"],
                               m["before"], m["after"], cached, cached=True, note="reused from the zoo",
                               upstream_variant=upstream_variant)
-        before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
         run_dir = default_run_dir(domain, variant, seed)
-        log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
-        result = TrainResult.from_run(run_dir)
-        if result is None or not (result.converged or result.steps >= budget):  # else: finished, not yet published
-            result = train(self.job(ctx), config, run_dir, resume=(run_dir / "checkpoint" / "state.json").exists(),
-                           progress=progress, log=log)
-        entry = publish(run_dir, library.root / "adapted" / variant, {
-            "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
-            "upstream_variant": upstream_variant,
-            "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant),
-            "command": self.command(library, upstream, downstream, budget, seed, upstream_variant),
-        })
-        after = self._pair_quality(ctx, library, upstream, downstream, variant, measure_episodes, seed)
-        manifest = entry.manifest | {"before": before, "after": after}
-        write_json_atomic(entry.path / "manifest.json", manifest)
+        with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
+            before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
+            log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
+            result = TrainResult.from_run(run_dir)
+            if result is None or not (result.converged or result.steps >= budget):  # else: finished, not yet published
+                result = train(self.job(ctx), config, run_dir, resume=(run_dir / "checkpoint" / "state.json").exists(),
+                               progress=progress, log=log)
+            entry = publish(run_dir, library.root / "adapted" / variant, {
+                "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
+                "upstream_variant": upstream_variant,
+                "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant),
+                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant),
+            })
+            after = self._pair_quality(ctx, library, upstream, downstream, variant, measure_episodes, seed)
+            write_json_atomic(entry.path / "manifest.json", entry.manifest | {"before": before, "after": after})
         entry = read_entry(entry.path)
         note = "" if result.converged else "did not converge within the budget: kept as a partial policy, marked converged=false, never used as converged"
         return Adaptation(self.name, upstream, downstream, retrained, variant, result.steps,

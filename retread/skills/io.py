@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-from retread.errors import RetreadError
+from retread.errors import RunInUseError
 
 
 @contextlib.contextmanager
@@ -56,14 +56,21 @@ def sha256_file(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
+_HELD: set[Path] = set()
+
+
 @contextlib.contextmanager
 def exclusive_dir(folder: str | os.PathLike, what: str = "trained") -> Iterator[None]:
     """Hold ``folder/.lock`` while working in it, so a second process cannot write the same run.
 
     The lock is an ``flock``: the kernel drops it when the holder dies, so a killed run never
-    leaves a stale lock behind.
+    leaves a stale lock behind. Re-entering it in the holding process is a no-op (an adapter
+    holds its run directory around the training run inside it).
     """
-    folder = Path(folder)
+    folder = Path(folder).resolve()
+    if folder in _HELD:
+        yield
+        return
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / ".lock", "a+") as handle:
         try:
@@ -71,11 +78,15 @@ def exclusive_dir(folder: str | os.PathLike, what: str = "trained") -> Iterator[
         except BlockingIOError:
             handle.seek(0)
             holder = handle.read().strip() or "another process"
-            raise RetreadError(
+            raise RunInUseError(
                 f"{folder} is being {what} by pid {holder}; wait for it to finish or stop it (nothing was changed)"
             ) from None
         handle.seek(0)
         handle.truncate()
         handle.write(str(os.getpid()))
         handle.flush()
-        yield
+        _HELD.add(folder)
+        try:
+            yield
+        finally:
+            _HELD.discard(folder)

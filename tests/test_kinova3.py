@@ -592,3 +592,26 @@ def test_building_and_resetting_in_process_prints_nothing(domain, capfd):
     env.close()
     out, err = capfd.readouterr()
     assert out == "" and err == ""
+
+
+# --- the shipped zoo ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("option", OPTIONS)
+def test_shipped_option_verifies_and_loads_with_the_recorded_spaces(domain, sim, option):
+    """Every shipped Kinova3 option: hashes verified, converged >= 95 % on >= 1000 rollouts, spaces as recorded."""
+    from retread.skills.zoo import read_entry
+
+    path = domain.zoo_dir / option
+    if not (path / "manifest.json").exists():
+        pytest.skip(f"not trained yet: retread train {option} --domain kinova3")
+    entry = read_entry(path)  # verifies every file's SHA-256
+    manifest = entry.manifest
+    assert manifest["converged"] and manifest["success_own_origin"]["rate"] >= 0.95
+    assert manifest["success_own_origin"]["n"] >= 1000
+    assert {"robosuite", "mujoco", "stable-baselines3", "torch"} <= set(manifest["versions"])
+    model = entry.model(observation_space=sim.observation_space, action_space=sim.action_space)
+    assert model.observation_space == sim.observation_space and model.action_space == sim.action_space
+    result = entry.sample_set("result")
+    success = result.extras["success"].astype(bool)
+    assert len(result) >= 1000 and domain.spec(option).holds("term", result.view())[success].all()

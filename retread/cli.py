@@ -74,17 +74,21 @@ def run_cmd(
     episodes: int = typer.Option(20, min=1),
     seed: int = typer.Option(0),
     estimator: str = typer.Option("competence"),
+    workers: Optional[int] = typer.Option(None, min=1, help="worker processes for the episodes (default: every core); the result is the same for any number"),
     as_json: bool = typer.Option(False, "--json"),
 ):
     """Plan → predict → adapt → execute TASK for N episodes; predicted vs measured success."""
     from rich.progress import Progress
 
+    from retread.planning.pool import default_workers
     from retread.planning.run import plan_and_execute
+
+    workers = workers or default_workers()
 
     with Progress(console=console, transient=True) as bar:
         job = bar.add_task(f"executing {task}", total=episodes)
         report = plan_and_execute(task, domain, method=method, episodes=episodes, seed=seed, estimator=estimator,
-                                  budget=budget, on_episode=lambda e, _: bar.advance(job), log=console.log)
+                                  budget=budget, workers=workers, on_episode=lambda e, _: bar.advance(job), log=console.log)
     if as_json:
         print(json.dumps(report.to_dict(), indent=2, default=float))
         return

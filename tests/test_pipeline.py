@@ -108,3 +108,14 @@ def test_executor_runs_the_plan_and_checks_the_goal(library):
         assert report.success == (report.end_reason == "goal")
         if report.success:
             assert report.steps[-1].option == "place" and report.steps[-1].success
+
+
+def test_plan_and_execute_gives_the_same_episodes_on_two_workers():
+    """Episode e always runs with seed + e, so splitting the episodes over a process pool changes nothing."""
+    from retread.planning.run import plan_and_execute
+
+    def outcomes(workers):
+        report = plan_and_execute("pick_place", DOMAIN, episodes=6, seed=11, workers=workers, log=lambda _: None)
+        return [(e.seed, e.success, e.end_reason, [(s.option, s.success, s.steps) for s in e.steps]) for e in report.episodes]
+
+    assert outcomes(2) == outcomes(1)

@@ -29,12 +29,10 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import sqlite3
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field, replace
 from importlib import metadata
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
@@ -44,6 +42,7 @@ from retread.adaptation.adapters import ADAPTERS
 from retread.adaptation.library import Library
 from retread.errors import RetreadError, choose
 from retread.planning import htn
+from retread.planning.pool import default_workers, spawn_pool
 from retread.planning.predict import DEFAULT_DOMAIN, initial_facts, make_oracle
 from retread.stats import wilson_interval
 
@@ -246,11 +245,6 @@ def run_set(task: SetTask) -> list[dict]:
         rows.append({"variant": task.variant, "start": task.start, "set_index": task.set_index, "episode": episode,
                      "seed": seed, "steps": steps, "total_steps": sum(s["steps"] for s in steps)})
     return rows
-
-
-def _init_pool_worker() -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 
 # --- the ledger ----------------------------------------------------------------
@@ -499,9 +493,7 @@ def _run_local(tasks: list[SetTask], workers: int, on_result: Callable[[list[dic
             torch.set_num_threads(threads)
             _close_workers()
         return
-    # spawn, not fork: the driver may hold torch/OpenMP threads, which do not survive a fork
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=get_context("spawn"),
-                             initializer=_init_pool_worker) as pool:
+    with spawn_pool(min(workers, len(tasks))) as pool:
         pending = {pool.submit(run_set, task) for task in tasks}
         try:
             while pending:
@@ -584,7 +576,7 @@ def evaluate(
         choose("variant", variant, VARIANTS)
     if sets < 1 or episodes_per_set < 1:
         raise RetreadError(f"need at least one set of one episode (got {sets} sets of {episodes_per_set})")
-    workers = max(1, int(workers if workers is not None else (os.cpu_count() or 1)))
+    workers = max(1, int(workers if workers is not None else default_workers()))
     library = Library.of(domain, zoo=zoo)
     plan = _plan(task, chain)
     labels = start_labels(plan)

@@ -11,6 +11,7 @@ from retread.adaptation.library import Library
 from retread.adaptation.selection import METHODS, Repair, repair
 from retread.errors import choose
 from retread.planning.executor import EpisodeReport, Executor
+from retread.planning.pool import spawn_pool
 from retread.planning.predict import DEFAULT_DOMAIN, TaskPrediction, predict
 from retread.stats import rate_with_interval
 
@@ -64,6 +65,21 @@ class RunReport:
         }
 
 
+def _run_episodes(domain: str, zoo, task: str, variants: dict, max_replans: int, seeds: list[int],
+                  on_episode: Callable[[EpisodeReport], None] | None = None) -> list[EpisodeReport]:
+    """One worker's share: its own simulator and policies, the episodes of ``seeds`` in order."""
+    executor = Executor(Library.of(domain, zoo), task, variants, max_replans=max_replans)
+    episodes = []
+    try:
+        for seed in seeds:
+            episodes.append(executor.run_episode(seed))
+            if on_episode:
+                on_episode(episodes[-1])
+        return episodes
+    finally:
+        executor.close()
+
+
 def plan_and_execute(
     task: str = "pick_place",
     domain: str = DEFAULT_DOMAIN,
@@ -75,26 +91,38 @@ def plan_and_execute(
     threshold: float = 0.8,
     max_replans: int = 2,
     budget: int = 50_000,
+    workers: int = 1,
     on_episode: Callable[[int, EpisodeReport], None] | None = None,
     log: Callable[[str], None] = print,
 ) -> RunReport:
     """Plan ``task``, predict it, repair what is not composable with ``method``, run ``episodes`` episodes, report.
 
     Repairs reuse cached adaptations from the zoo; missing ones are trained within ``budget`` env steps each.
+    Episode ``e`` runs with seed ``seed + e`` whatever ``workers`` is, so the report is the same for any
+    worker count; ``workers > 1`` runs chunks of episodes on a process pool, one simulator per worker.
     """
     choose("method", method, METHODS)
     independent = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed)
     library = Library.of(domain)
     fixes = repair(library, independent.pairs, method, budget, seed=seed, log=log)
     prediction = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed, variants=fixes.variants) if fixes.variants else independent
-    executor = Executor(library, task, prediction.variants, max_replans=max_replans)
     report = RunReport(task, library.domain.name, method, independent, prediction, fixes)
-    try:
-        for e in range(episodes):
-            episode = executor.run_episode(seed + e)
-            report.episodes.append(episode)
-            if on_episode:
-                on_episode(e, episode)
-    finally:
-        executor.close()
+    seeds = [seed + e for e in range(episodes)]
+    share = (library.domain.name, library.zoo, task, prediction.variants, max_replans)
+
+    def record(episode: EpisodeReport) -> None:
+        report.episodes.append(episode)
+        if on_episode:
+            on_episode(len(report.episodes) - 1, episode)
+
+    if workers <= 1 or episodes <= 1:
+        _run_episodes(*share, seeds, record)
+    else:
+        # a few chunks per worker: progress arrives per chunk, and no worker idles long at the end
+        size = -(-episodes // (4 * workers))
+        chunks = [seeds[i:i + size] for i in range(0, episodes, size)]
+        with spawn_pool(min(workers, len(chunks))) as pool:
+            for chunk in pool.map(_run_episodes, *zip(*[(*share, c) for c in chunks])):
+                for episode in chunk:
+                    record(episode)
     return report

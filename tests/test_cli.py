@@ -33,9 +33,9 @@ def test_bad_input_is_one_line_and_exit_2(argv, fragment, capsys):
 
 @needs_zoo
 def test_predict_json_is_deterministic(capsys):
-    assert main(["predict", "pick_place", "--json", "--seed", "4"]) == 0
+    assert main(["predict", "pick_place", "--domain", "kinematic", "--json", "--seed", "4"]) == 0
     first = json.loads(capsys.readouterr().out)
-    assert main(["predict", "pick_place", "--json", "--seed", "4"]) == 0
+    assert main(["predict", "pick_place", "--domain", "kinematic", "--json", "--seed", "4"]) == 0
     assert json.loads(capsys.readouterr().out) == first
     assert first["plan"] == ["reach(cup)", "grasp(cup)", "lift(cup)", "carry(cup, target)", "place(cup, target)"]
     assert 0.0 <= first["interval"][0] <= first["predicted_success"] <= first["interval"][1] <= 1.0

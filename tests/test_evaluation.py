@@ -58,7 +58,8 @@ def zoo(tmp_path_factory):
 
 
 def run(zoo, ledger, **kw):
-    kw = {"chain": CHAIN, "sets": 2, "episodes_per_set": 3, "seed": 7, "workers": 1, "zoo": zoo, "ledger": ledger, **kw}
+    kw = {"domain": "kinematic", "chain": CHAIN, "sets": 2, "episodes_per_set": 3, "seed": 7, "workers": 1, "zoo": zoo,
+          "ledger": ledger, **kw}
     return evaluate(**kw)
 
 
@@ -283,7 +284,7 @@ def test_ray_backend_matches_local(zoo, tmp_path):
 @needs_plan
 def test_full_plan_gives_every_contiguous_sequence(tmp_path):
     zoo = copy_zoo(tmp_path / "zoo", PLAN)
-    report = evaluate(sets=1, episodes_per_set=2, workers=1, zoo=zoo, ledger=tmp_path / "full.sqlite")
+    report = evaluate(domain="kinematic", sets=1, episodes_per_set=2, workers=1, zoo=zoo, ledger=tmp_path / "full.sqlite")
     rows = report.rows()
     assert [r["sequence"] for r in rows][:4] == ["reach-grasp", "grasp-lift", "lift-carry", "carry-place"]
     assert rows[-1]["sequence"] == "reach-grasp-lift-carry-place" and len(rows) == 10
@@ -413,7 +414,8 @@ def test_ray_reruns_a_set_whose_worker_died(zoo, tmp_path):
                     reason="the reach -> grasp repair is not shipped")
 def test_auto_variant_runs_the_shipped_repairs_and_names_missing_ones(tmp_path):
     zoo = copy_zoo(tmp_path / "zoo", ("reach", "grasp"))
-    kw = dict(chain=("reach", "grasp"), variants=("auto",), sets=1, episodes_per_set=2, seed=7, workers=1, zoo=zoo)
+    kw = dict(domain="kinematic", chain=("reach", "grasp"), variants=("auto",), sets=1, episodes_per_set=2, seed=7,
+              workers=1, zoo=zoo)
     # without a cached repair, auto names the adapter it would train (the best predicted gain per sample)
     with pytest.raises(RetreadError, match=r"variant 'auto' needs adaptations .*`retread adapt reach grasp --method origin-finetune"):
         evaluate(ledger=tmp_path / "a.sqlite", **kw)

@@ -23,6 +23,7 @@ needs_zoo = pytest.mark.skipif(not (KINEMATIC_ZOO / "place" / "manifest.json").e
         (["predict", "pick_place", "--domain", "kinematc"], "did you mean 'kinematic'"),
         (["run", "pick_place", "--method", "orgin"], "did you mean"),
         (["train", "rech"], "did you mean 'reach'"),
+        (["probe", "plac", "--domain", "kinematic"], "did you mean 'place'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, fragment, capsys):

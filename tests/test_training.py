@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import shutil
 
+import numpy as np
 import pytest
 
 from retread.domains import get_domain
-from retread.domains.training import option_config, option_job
+from retread.domains.training import option_config, option_job, reprobe
 from retread.errors import RetreadError
+from retread.skills.rollout import SOURCE_CODES
 from retread.skills.samples import SampleSet
 from retread.skills.training import train
 from retread.skills.zoo import publish, read_entry
@@ -151,3 +154,22 @@ def test_warm_start_uses_the_finetune_settings(tmp_path, job):
     model = run._new_model(DummyVecEnv([run._train_env]))
     assert model.num_timesteps == 0 and model.learning_starts == 0
     assert model.lr_schedule(1.0) == pytest.approx(1e-5)
+
+
+def test_reprobe_replaces_only_the_probe_episodes(tmp_path):
+    domain = get_domain("kinematic")
+    shutil.copytree(domain.zoo_dir / "lift", tmp_path / "lift")
+    before = read_entry(tmp_path / "lift")
+    old = before.sample_set("episodes")
+    kept = old.extras["source"] != SOURCE_CODES["probe"]
+
+    entry = reprobe(domain, "lift", 12, zoo=tmp_path)
+
+    after = read_entry(tmp_path / "lift")  # verifies every hash, the new episodes.npz included
+    new = after.sample_set("episodes")
+    assert (new.extras["source"] == SOURCE_CODES["probe"]).sum() == 12
+    assert np.array_equal(new.features[: kept.sum()], old.features[kept])  # result episodes untouched
+    assert after.manifest["files"]["model.zip"] == before.manifest["files"]["model.zip"]  # same policy: adaptations stay valid
+    assert after.manifest["probes"]["command"] == f"retread probe lift --domain kinematic --episodes 12 --seed {before.manifest['seed']}"
+    assert entry.manifest == after.manifest
+    assert domain.spec("lift").holds("init", new.view()).all()

@@ -66,11 +66,7 @@ class Library:
 
     @cached_property
     def _spaces(self):
-        sim = self.domain.make_simulator()
-        try:
-            return sim.observation_space, sim.action_space
-        finally:
-            sim.close()
+        return self.domain.spaces()
 
     def entries(self) -> list[ZooEntry]:
         return list_entries(self.root)

@@ -306,6 +306,14 @@ class Domain(ABC):
     def probe_stagers(self) -> Mapping[str, Stager]:
         """Per option, a broad sampler over INIT, to probe where a policy is competent."""
 
+    def spaces(self) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+        """(observation space, action space) every option policy of this domain must have."""
+        sim = self.make_simulator()
+        try:
+            return sim.observation_space, sim.action_space
+        finally:
+            sim.close()
+
     def spec(self, option: str) -> OptionSpec:
         return self.option_specs()[choose("option", option, self.option_names)]
 

@@ -8,8 +8,10 @@ from pathlib import Path
 
 from retread.domains.base import BroadInit, Domain, OptionTask, OwnOrigin, StartDistribution
 from retread.skills.config import TrainConfig, resolve
-from retread.skills.training import TrainingJob, TrainResult, train
-from retread.skills.zoo import ZooEntry, publish
+from retread.skills.option import SB3Policy
+from retread.skills.rollout import SOURCE_CODES, merge_sets
+from retread.skills.training import TrainingJob, TrainResult, probe_set, train
+from retread.skills.zoo import ZooEntry, publish, read_entry
 
 
 def option_job(
@@ -69,3 +71,22 @@ def train_independent(
             {"name": option, "kind": "independent", "command": f"retread train {option} --domain {domain.name} --seed {config.seed} --steps {config.total_steps}"},
         )
     return result, entry
+
+
+def reprobe(domain: Domain, option: str, episodes: int, *, seed: int | None = None, zoo: Path | None = None) -> ZooEntry:
+    """Re-roll a zoo option's probe episodes from the domain's current probe stager; the policy is unchanged.
+
+    The probes only feed the competence model, so a broader probe stager needs
+    rollouts, not retraining. The result episodes are kept; the manifest says
+    which command made the new probes.
+    """
+    entry = read_entry((zoo or domain.zoo_dir) / option)
+    seed = entry.manifest["seed"] if seed is None else seed
+    observation_space, action_space = domain.spaces()
+    policy = SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
+    probes = probe_set(option_job(domain, option), policy, episodes, seed)
+    old = entry.sample_set("episodes")
+    kept = old.subset(old.extras["source"] != SOURCE_CODES["probe"])
+    return entry.replace_set("episodes", merge_sets([kept, probes]),
+                             probes={"command": f"retread probe {option} --domain {domain.name} --episodes {episodes} --seed {seed}",
+                                     "episodes": episodes, "seed": seed})

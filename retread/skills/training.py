@@ -40,6 +40,9 @@ from retread.skills.samples import SampleSet
 from retread.stats import rate_with_interval
 
 
+PROBE_SEED_OFFSET = 40_000  # apart from the eval (+10k), confirmation (+20k) and result (+30k) episode seeds
+
+
 @dataclass
 class TrainingJob:
     """What to train: an env factory plus the names that go into the recorded sets."""
@@ -333,10 +336,7 @@ class _Trainer:
         result_set.save(self.run_dir / "result.npz")
         parts = [episodes_set(results, source="result", option=job.option, domain=job.domain, layout=job.layout, seed=cfg.seed)]
         if cfg.probe_episodes:
-            probe_env = job.make_env("probe")
-            probes = rollout(probe_env, policy, cfg.probe_episodes, seed=cfg.seed + 40_000)
-            parts.append(episodes_set(probes, source="probe", option=job.option, domain=job.domain, layout=job.layout, seed=cfg.seed))
-            probe_env.close()
+            parts.append(probe_set(job, policy, cfg.probe_episodes, cfg.seed))
         merge_sets(parts).save(self.run_dir / "episodes.npz")
 
         success = rate_with_interval([e.success for e in results])
@@ -356,6 +356,16 @@ class _Trainer:
         write_json_atomic(self.run_dir / "report.json", report)
         self.eval_env.close()
         return TrainResult(self.run_dir, converged, int(model.num_timesteps), self.state["converged_at"], success, self.state["curve"], wall)
+
+
+def probe_set(job: TrainingJob, policy, episodes: int, seed: int) -> SampleSet:
+    """``episodes`` rollouts of ``policy`` from the job's broad INIT sampler: where the competence model learns."""
+    env = job.make_env("probe")
+    try:
+        probes = rollout(env, policy, episodes, seed=seed + PROBE_SEED_OFFSET)
+    finally:
+        env.close()
+    return episodes_set(probes, source="probe", option=job.option, domain=job.domain, layout=job.layout, seed=seed)
 
 
 def _rng_state(model) -> dict:

@@ -62,6 +62,14 @@ class ZooEntry:
                     f"restore it with `git checkout -- {file}` or regenerate it with `{self.regenerate}`"
                 )
 
+    def replace_set(self, kind: str, samples: SampleSet, **manifest_updates) -> "ZooEntry":
+        """Swap in a new ``kind`` set (atomically), re-hash it and record how it was made in the manifest."""
+        name = f"{kind}.npz"
+        samples.save(self.path / name)
+        self.manifest = self.manifest | manifest_updates | {"files": self.manifest["files"] | {name: sha256_file(self.path / name)}}
+        write_json_atomic(self.path / "manifest.json", self.manifest)
+        return self
+
     def sample_set(self, kind: str) -> SampleSet:
         return SampleSet.load(self.path / f"{kind}.npz", kind="episodes" if kind == "episodes" else kind, regenerate=self.regenerate)
 

@@ -264,16 +264,21 @@ def place_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 
 
 def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
-    """Cup held within 2.5 cm over the target, bottom 11-25 cm up, yaw +-90 deg, tilted up to 10 deg."""
+    """Cup held within 2.5 cm over the target, bottom 11-36 cm up, yaw +-90 deg, tilted up to 30 deg.
+
+    All of INIT the arm can hold the cup in, not just where place trains: carry really ends
+    21-33 cm up and 6-28 deg tilted, and probes only up to 25 cm and 10 deg left the
+    competence model extrapolating there (76 % predicted, 39 % measured).
+    """
     target_xy = _target_xy(sim)
 
     def draw():
         return _hold_at(
             sim,
             target_xy + _disk(rng, CARRY_XY - 0.005),
-            rng.uniform(LIFT_HEIGHT + 0.01, 0.25),
+            rng.uniform(LIFT_HEIGHT + 0.01, 0.36),
             rng.uniform(-np.pi / 2, np.pi / 2),
-            _tilt(rng, 10.0),
+            _tilt(rng, 30.0),
         )
 
     _redraw(sim, "place", draw)

@@ -144,3 +144,17 @@ def test_median_goal_is_the_medoid():
     quat /= np.linalg.norm(quat, axis=1, keepdims=True)
     totals = [pose_distance(pos, quat, pos[i], quat[i]).sum() for i in range(len(pos))]
     assert median_goal(pos, quat) == int(np.argmin(totals))
+
+
+@needs_zoo
+def test_library_reverifies_an_entry_whose_files_changed(tmp_path):
+    shutil.copytree(SHIPPED / "lift", tmp_path / "lift")
+    library = Library.of(DOMAIN, tmp_path)
+    first = library.entry("lift")
+    assert library.entry("lift") is first  # unchanged files: verified once
+    episodes = tmp_path / "lift" / "episodes.npz"
+    raw = bytearray(episodes.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    episodes.write_bytes(bytes(raw))
+    with pytest.raises(RetreadError, match="does not match the SHA-256"):
+        library.entry("lift")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
@@ -20,6 +20,8 @@ class Library:
 
     domain: Domain
     zoo: Path | None = None
+    # entries already verified, with the (name, mtime, size) of their files then: hashing ~5 MB per lookup adds up
+    _verified: dict[Path, tuple[tuple, ZooEntry]] = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def of(cls, domain: str | Domain, zoo: Path | None = None) -> "Library":
@@ -47,7 +49,11 @@ class Library:
             raise RetreadError(
                 f"no trained {what} in {self.root}; train it with `retread train {option} --domain {self.domain.name}`"
             )
-        return read_entry(path)
+        signature = tuple(sorted((f.name, f.stat().st_mtime_ns, f.stat().st_size) for f in path.iterdir() if f.is_file()))
+        known = self._verified.get(path)
+        if known is None or known[0] != signature:
+            known = self._verified[path] = (signature, read_entry(path))
+        return known[1]
 
     def record(self, option: str, variant: str | None = None) -> OptionRecord:
         entry = self.entry(option, variant)

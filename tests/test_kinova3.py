@@ -615,3 +615,32 @@ def test_shipped_option_verifies_and_loads_with_the_recorded_spaces(domain, sim,
     result = entry.sample_set("result")
     success = result.extras["success"].astype(bool)
     assert len(result) >= 1000 and domain.spec(option).holds("term", result.view())[success].all()
+
+
+def test_oracle_embedding_sees_cup_tilt_not_cup_yaw(domain):
+    """The competence model's tilt input must not confuse a yawed upright cup with a tilted one."""
+    from retread.domains.kinova3.staging import mat2quat, rot_axis, rot_z
+
+    def embed(cup_mat):
+        f = np.zeros(LAYOUT.size)
+        LAYOUT.view(f)["cup_quat"][:] = mat2quat(cup_mat)
+        return domain.oracle_embedding(LAYOUT.view(f))[0]
+
+    upright, yawed, tilted = embed(np.eye(3)), embed(rot_z(np.pi / 2)), embed(rot_axis((1.0, 0.0, 0.0), np.radians(20)))
+    assert np.allclose(upright, yawed)
+    assert not np.allclose(upright, tilted)
+
+
+def test_place_probes_cover_where_carry_really_ends(domain):
+    """Place's competence data reaches as high and as tilted as carry's real ends (else the oracle extrapolates)."""
+    from retread.adaptation.library import Library
+    from retread.skills.rollout import SOURCE_CODES
+
+    library = Library.of(domain)
+    if not (library.has("carry") and library.has("place")):
+        pytest.skip("needs the shipped carry and place: retread train carry / place --domain kinova3")
+    ends = library.record("carry").result.view()
+    episodes = library.record("place").episodes
+    probes = LAYOUT.view(episodes.features[episodes.extras["source"] == SOURCE_CODES["probe"]])
+    assert np.percentile(opts.cup_height(probes), 99) >= np.percentile(opts.cup_height(ends), 95)
+    assert np.percentile(opts.cup_axis_cos(probes), 1) <= np.percentile(opts.cup_axis_cos(ends), 5)

@@ -106,6 +106,9 @@ class _Standardiser:
         return (data - self.mean) / self.scale
 
 
+FORWARD_DRAWS_SEED = 0
+
+
 class CompetenceModel:
     """k-NN estimate of P(success | start) and of the end state, from an option's own episodes."""
 
@@ -124,10 +127,17 @@ class CompetenceModel:
         _, idx = self.tree.query(self.standardise(embedded), k=self.k)
         return self.success[idx.reshape(len(embedded), -1)].mean(axis=1)
 
-    def forward(self, embedded: np.ndarray) -> np.ndarray:
-        """End features of the nearest recorded successful episode: where o_j would end from here."""
-        _, idx = self.success_tree.query(self.standardise(embedded), k=1)
-        return self.success_ends[idx]
+    def forward(self, embedded: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Where o_j would end from here: the end of one of the k nearest recorded successful episodes, drawn at random.
+
+        Not just the nearest one: through a chain the nearest-episode map collapses the ends
+        onto a handful of recorded episodes (7 distinct Kinova3 carry ends from 965 starts),
+        and the next option is then judged on those few.
+        """
+        k = min(self.k, len(self.success_ends))
+        _, idx = self.success_tree.query(self.standardise(embedded), k=k)
+        idx = idx.reshape(len(embedded), k)
+        return self.success_ends[idx[np.arange(len(embedded)), rng.integers(k, size=len(embedded))]]
 
 
 class Oracle:
@@ -241,6 +251,7 @@ class Oracle:
         ends = first.successful_ends().features
         weights = np.ones(len(ends))
         prefix = [first.own_success()]
+        draws = np.random.default_rng(FORWARD_DRAWS_SEED)  # part of the estimate, so not the bootstrap's seed
         for position, record in enumerate(records[1:], start=1):
             if len(ends) == 0:
                 prefix.append(0.0)
@@ -250,7 +261,7 @@ class Oracle:
             weights = weights * model.predict(embedded)
             prefix.append(first.own_success() * float(weights.mean()))
             if position < len(records) - 1 and model.success_tree is not None:
-                ends = model.forward(embedded)
+                ends = model.forward(embedded, draws)
         rng = np.random.default_rng(self.seed)
         n_first, n_ends = len(first_outcomes), len(weights)
         boot = np.empty(self.bootstrap)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from retread.domains.base import Domain, Stager
-from retread.domains.kinova3.options import LAYOUT, OPTION_NAMES, SPECS
+from retread.domains.kinova3.options import LAYOUT, OPTION_NAMES, SPECS, cup_axis_cos
 from retread.domains.kinova3.options import facts as _facts
 from retread.errors import choose
 from retread.skills.option import OptionSpec
@@ -49,14 +49,17 @@ class Kinova3Domain(Domain):
         return _facts(features)
 
     def oracle_embedding(self, features) -> np.ndarray:
-        """Gripper relative to the cup, cup relative to target and table, hand orientation, grip state."""
+        """Gripper relative to the cup, cup relative to target and table, hand orientation, grip state, cup tilt.
+
+        Tilt is cos(cup axis, up), not a quaternion component: the cup's w also changes with
+        yaw, which place does not care about, so it would blur tilted starts with yawed ones.
+        """
         ee, cup, target = (np.atleast_2d(features[k]) for k in ("ee_pos", "cup_pos", "target_pos"))
         table_z = np.atleast_1d(features["table_z"])
-        cup_up = np.atleast_2d(features["cup_quat"])
         return np.column_stack([
             ee - cup, np.atleast_2d(features["ee_quat"]), np.atleast_1d(features["gripper"]),
             np.atleast_1d(features["grasped"]), cup[:, 2] - table_z, (cup - target)[:, :2],
-            cup_up[:, 0], np.atleast_1d(features["context"]),
+            np.atleast_1d(cup_axis_cos(features)), np.atleast_1d(features["context"]),
         ])  # fmt: skip
 
     def start_pose(self, option: str, features) -> tuple[np.ndarray, np.ndarray]:

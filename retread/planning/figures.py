@@ -189,7 +189,9 @@ def scatter_sets(groups: Mapping[str, tuple[np.ndarray, np.ndarray]], path: Path
         extent.append(np.ptp(pos, axis=0) if len(pos) > 1 else np.zeros(3))
         show = rng.choice(len(pos), size=min(MAX_ARROWS, len(pos)), replace=False) if len(pos) else []
         if len(show):
-            length = 0.08 * max(float(np.max(np.ptp(pos, axis=0))) if len(pos) > 1 else 0.0, 1e-3)
+            spans = np.ptp(pos, axis=0)
+            # the axes scale independently: sized to the widest one, arrows would swamp a narrow one
+            length = 0.15 * max(float(spans[spans > 0].min()) if (spans > 0).any() else 0.0, 1e-3)
             axis = quat_x_axis(quat[show])
             ax.quiver(*pos[show].T, *axis.T, length=length, color=color, alpha=0.6, linewidth=0.6)
         for p, q in zip(pos, quat):

@@ -569,3 +569,11 @@ def test_a_downstream_that_fails_from_its_own_origin_is_never_composable(verdict
     assert pred.overlap >= 0.8 and pred.predicted_success < 0.15
     assert pred.verdict == "not composable"
     assert Oracle(embed, estimator="coverage", min_downstream_success=0.05).pair(r["same"], weak).verdict == "composable"
+
+
+def test_forward_map_does_not_collapse_onto_one_episode(chain):
+    """Starts far from every recorded one all have the same nearest episode; the forward map still spreads them."""
+    model = Oracle(embed).competence(chain[1])
+    far = embed(LAYOUT.view(x_states(np.full(500, 50.0))))
+    ends = model.forward(far, np.random.default_rng(0))
+    assert len(np.unique(ends, axis=0)) == model.k

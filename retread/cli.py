@@ -140,21 +140,19 @@ def train_cmd(
 def probe_cmd(
     option: str,
     domain: str = DomainOpt,
-    episodes: int = typer.Option(500, min=1, help="probe episodes to roll out"),
+    episodes: Optional[int] = typer.Option(None, min=1, help="probe episodes to roll out (default: the YAML's probe_episodes)"),
     seed: Optional[int] = typer.Option(None, help="default: the seed the option was trained with"),
+    variant: Optional[str] = typer.Option(None, help="an adapted zoo entry of OPTION to re-probe instead"),
 ):
     """Re-roll a zoo option's probe episodes from the domain's probe sampler (for the competence model; no training)."""
     from retread.domains import get_domain
     from retread.domains.training import reprobe
-
-    from retread.skills.rollout import SOURCE_CODES
     from retread.stats import rate_with_interval
 
     dom = get_domain(domain)
-    entry = reprobe(dom, dom.spec(option).name, episodes, seed=seed)  # spec(): did-you-mean on a bad option
-    recorded = entry.sample_set("episodes")
-    probed = recorded.extras["success"][recorded.extras["source"] == SOURCE_CODES["probe"]]
-    console.print(f"{option}: {episodes} new probe episodes in {entry.path / 'episodes.npz'}; success {_interval(rate_with_interval(probed))}")
+    entry, probes = reprobe(dom, dom.spec(option).name, episodes, variant=variant, seed=seed)  # spec(): did-you-mean
+    console.print(f"{variant or option}: {len(probes)} new probe episodes in {entry.path / 'episodes.npz'}; "
+                  f"success {_interval(rate_with_interval(probes.extras['success']))}")
 
 
 @app.command("adapt")

@@ -158,3 +158,16 @@ def test_library_reverifies_an_entry_whose_files_changed(tmp_path):
     episodes.write_bytes(bytes(raw))
     with pytest.raises(RetreadError, match="does not match the SHA-256"):
         library.entry("lift")
+
+
+@needs_zoo
+def test_library_sees_a_reprobed_entry(tmp_path):
+    from retread.domains.training import reprobe
+    from retread.skills.zoo import read_entry
+
+    shutil.copytree(SHIPPED / "lift", tmp_path / "lift")
+    library = Library.of(DOMAIN, tmp_path)
+    assert "probes" not in library.entry("lift").manifest
+    reprobe(library.domain, "lift", 5, zoo=tmp_path)
+    assert library.entry("lift").manifest["probes"]["episodes"] == 5
+    assert len(library.record("lift").episodes) == len(read_entry(tmp_path / "lift").sample_set("episodes"))

@@ -576,4 +576,4 @@ def test_forward_map_does_not_collapse_onto_one_episode(chain):
     model = Oracle(embed).competence(chain[1])
     far = embed(LAYOUT.view(x_states(np.full(500, 50.0))))
     ends = model.forward(far, np.random.default_rng(0))
-    assert len(np.unique(ends, axis=0)) == model.k
+    assert len(np.unique(ends, axis=0)) == min(model.k, len(model.success_ends))

@@ -163,13 +163,19 @@ def test_reprobe_replaces_only_the_probe_episodes(tmp_path):
     old = before.sample_set("episodes")
     kept = old.extras["source"] != SOURCE_CODES["probe"]
 
-    entry = reprobe(domain, "lift", 12, zoo=tmp_path)
+    entry, probes = reprobe(domain, "lift", 12, zoo=tmp_path)
 
     after = read_entry(tmp_path / "lift")  # verifies every hash, the new episodes.npz included
     new = after.sample_set("episodes")
-    assert (new.extras["source"] == SOURCE_CODES["probe"]).sum() == 12
-    assert np.array_equal(new.features[: kept.sum()], old.features[kept])  # result episodes untouched
-    assert after.manifest["files"]["model.zip"] == before.manifest["files"]["model.zip"]  # same policy: adaptations stay valid
+    assert len(new) == kept.sum() + 12 and (new.extras["source"] == SOURCE_CODES["probe"]).sum() == 12
+    for name, column in old.extras.items():  # the result episodes are untouched
+        assert np.array_equal(new.extras[name][: kept.sum()], column[kept]), name
+    assert np.array_equal(new.features[: kept.sum()], old.features[kept])
+    assert np.array_equal(new.features[kept.sum():], probes.features)
+    assert after.manifest["files"]["model.zip"] == before.manifest["files"]["model.zip"]  # same policy hash
     assert after.manifest["probes"]["command"] == f"retread probe lift --domain kinematic --episodes 12 --seed {before.manifest['seed']}"
     assert entry.manifest == after.manifest
     assert domain.spec("lift").holds("init", new.view()).all()
+
+    with pytest.raises(RetreadError, match="retread train carry"):
+        reprobe(domain, "carry", 12, zoo=tmp_path)

@@ -20,8 +20,8 @@ class Library:
 
     domain: Domain
     zoo: Path | None = None
-    # entries already verified, with the (name, mtime, size) of their files then: hashing ~5 MB per lookup adds up
-    _verified: dict[Path, tuple[tuple, ZooEntry]] = field(default_factory=dict, repr=False, compare=False)
+    # entries already verified, with the stat of their files then: hashing ~5 MB per lookup adds up
+    _verified: dict[Path, tuple[tuple, ZooEntry]] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
     def of(cls, domain: str | Domain, zoo: Path | None = None) -> "Library":
@@ -49,10 +49,10 @@ class Library:
             raise RetreadError(
                 f"no trained {what} in {self.root}; train it with `retread train {option} --domain {self.domain.name}`"
             )
-        signature = tuple(sorted((f.name, f.stat().st_mtime_ns, f.stat().st_size) for f in path.iterdir() if f.is_file()))
         known = self._verified.get(path)
-        if known is None or known[0] != signature:
-            known = self._verified[path] = (signature, read_entry(path))
+        if known is None or known[0] != _signature(path, known[1]):
+            entry = read_entry(path)
+            known = self._verified[path] = (_signature(path, entry), entry)
         return known[1]
 
     def record(self, option: str, variant: str | None = None) -> OptionRecord:
@@ -76,3 +76,15 @@ class Library:
 
     def entries(self) -> list[ZooEntry]:
         return list_entries(self.root)
+
+
+def _signature(path: Path, entry: ZooEntry) -> tuple:
+    """What changes when any file of the entry is rewritten: ``os.replace`` gives a new inode and ctime."""
+    stats = []
+    for name in ("manifest.json", *entry.manifest["files"]):
+        try:
+            st = (path / name).stat()
+        except FileNotFoundError:
+            return ()
+        stats.append((name, st.st_ino, st.st_ctime_ns, st.st_mtime_ns, st.st_size))
+    return tuple(stats)

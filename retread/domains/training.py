@@ -7,11 +7,14 @@ import sys
 from pathlib import Path
 
 from retread.domains.base import BroadInit, Domain, OptionTask, OwnOrigin, StartDistribution
+from retread.errors import RetreadError
 from retread.skills.config import TrainConfig, resolve
+from retread.skills.io import exclusive_dir
 from retread.skills.option import SB3Policy
 from retread.skills.rollout import SOURCE_CODES, merge_sets
+from retread.skills.samples import SampleSet
 from retread.skills.training import TrainingJob, TrainResult, probe_set, train
-from retread.skills.zoo import ZooEntry, publish, read_entry
+from retread.skills.zoo import ZooEntry, library_versions, publish, read_entry
 
 
 def option_job(
@@ -73,20 +76,32 @@ def train_independent(
     return result, entry
 
 
-def reprobe(domain: Domain, option: str, episodes: int, *, seed: int | None = None, zoo: Path | None = None) -> ZooEntry:
+def reprobe(domain: Domain, option: str, episodes: int | None = None, *, variant: str | None = None,
+            seed: int | None = None, zoo: Path | None = None) -> tuple[ZooEntry, SampleSet]:
     """Re-roll a zoo option's probe episodes from the domain's current probe stager; the policy is unchanged.
 
     The probes only feed the competence model, so a broader probe stager needs
     rollouts, not retraining. The result episodes are kept; the manifest says
-    which command made the new probes.
+    which command made the new probes. ``variant`` names an adapted entry of
+    ``option``. Returns the entry and the new probe episodes.
     """
-    entry = read_entry((zoo or domain.zoo_dir) / option)
+    root = zoo or domain.zoo_dir
+    path = root / option if variant is None else root / "adapted" / variant
+    if not (path / "manifest.json").exists():
+        raise RetreadError(f"no trained {variant or option!r} in {root}; train it with `retread train {option} --domain {domain.name}`")
+    entry = read_entry(path)
+    if entry.option != option:
+        raise RetreadError(f"{variant!r} is an adaptation of {entry.option}, not of {option}")
     seed = entry.manifest["seed"] if seed is None else seed
-    observation_space, action_space = domain.spaces()
-    policy = SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
-    probes = probe_set(option_job(domain, option), policy, episodes, seed)
-    old = entry.sample_set("episodes")
-    kept = old.subset(old.extras["source"] != SOURCE_CODES["probe"])
-    return entry.replace_set("episodes", merge_sets([kept, probes]),
-                             probes={"command": f"retread probe {option} --domain {domain.name} --episodes {episodes} --seed {seed}",
-                                     "episodes": episodes, "seed": seed})
+    episodes = option_config(domain, option).probe_episodes if episodes is None else episodes
+    with exclusive_dir(path, "re-probed"):
+        observation_space, action_space = domain.spaces()
+        policy = SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
+        probes = probe_set(option_job(domain, option), policy, episodes, seed)
+        old = entry.sample_set("episodes")
+        kept = old.subset(old.extras["source"] != SOURCE_CODES["probe"])
+        command = f"retread probe {option} --domain {domain.name} --episodes {episodes} --seed {seed}"
+        entry.replace_set("episodes", merge_sets([kept, probes]),
+                          probes={"command": command + (f" --variant {variant}" if variant else ""),
+                                  "episodes": episodes, "seed": seed, "versions": library_versions()})
+    return entry, probes

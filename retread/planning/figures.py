@@ -181,17 +181,16 @@ def scatter_sets(groups: Mapping[str, tuple[np.ndarray, np.ndarray]], path: Path
     rows = []
     colors = {"adapted": "tab:blue", "result": "tab:red", "origin": "tab:green"}  # "adapted" first: it qualifies the others
     palette = iter(["tab:red", "tab:green", "tab:blue", "tab:orange", "tab:purple", "tab:brown"])
-    extent = []
+    everything = np.concatenate([np.atleast_2d(pos).reshape(-1, 3) for pos, _ in groups.values()] or [np.zeros((1, 3))])
+    spans = np.ptp(everything, axis=0)
+    # one length for every set; the axes scale independently, so size it to the narrowest axis that is not flat
+    length = 0.15 * max(float(spans[spans >= 0.05 * spans.max()].min()) if spans.max() > 0 else 0.0, 1e-3)
     for label, (pos, quat) in groups.items():
         pos, quat = np.atleast_2d(pos), np.atleast_2d(quat)
         color = next((c for key, c in colors.items() if key in label), None) or next(palette)
         ax.scatter(pos[:, 0], pos[:, 1], pos[:, 2], s=4, alpha=0.35, color=color, label=f"{label} ({len(pos)})")
-        extent.append(np.ptp(pos, axis=0) if len(pos) > 1 else np.zeros(3))
         show = rng.choice(len(pos), size=min(MAX_ARROWS, len(pos)), replace=False) if len(pos) else []
         if len(show):
-            spans = np.ptp(pos, axis=0)
-            # the axes scale independently: sized to the widest one, arrows would swamp a narrow one
-            length = 0.15 * max(float(spans[spans > 0].min()) if (spans > 0).any() else 0.0, 1e-3)
             axis = quat_x_axis(quat[show])
             ax.quiver(*pos[show].T, *axis.T, length=length, color=color, alpha=0.6, linewidth=0.6)
         for p, q in zip(pos, quat):

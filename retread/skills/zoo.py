@@ -57,17 +57,25 @@ class ZooEntry:
             if not file.exists():
                 raise RetreadError(f"zoo entry {self.path} is missing {name}; regenerate it with `{self.regenerate}`")
             if sha256_file(file) != digest:
+                remake = self.manifest["probes"]["command"] if name == "episodes.npz" and "probes" in self.manifest else self.regenerate
                 raise RetreadError(
                     f"{file} does not match the SHA-256 in {self.path / 'manifest.json'} (corrupt or edited); "
-                    f"restore it with `git checkout -- {file}` or regenerate it with `{self.regenerate}`"
+                    f"restore it with `git checkout -- {file}` or regenerate it with `{remake}`"
                 )
 
     def replace_set(self, kind: str, samples: SampleSet, **manifest_updates) -> "ZooEntry":
-        """Swap in a new ``kind`` set (atomically), re-hash it and record how it was made in the manifest."""
+        """Swap in a new ``kind`` set, re-hash it and record how it was made in the manifest.
+
+        Each of the two files is replaced atomically, not the pair: a crash between them leaves
+        a hash mismatch, which :meth:`verify` reports with the command that remakes the set.
+        """
         name = f"{kind}.npz"
+        if samples.kind != kind or name not in self.manifest["files"]:
+            raise RetreadError(f"cannot put a {samples.kind} set in place of {name} of {self.path}")
         samples.save(self.path / name)
-        self.manifest = self.manifest | manifest_updates | {"files": self.manifest["files"] | {name: sha256_file(self.path / name)}}
-        write_json_atomic(self.path / "manifest.json", self.manifest)
+        manifest = self.manifest | manifest_updates | {"files": self.manifest["files"] | {name: sha256_file(self.path / name)}}
+        write_json_atomic(self.path / "manifest.json", manifest)
+        self.manifest = manifest
         return self
 
     def sample_set(self, kind: str) -> SampleSet:

@@ -69,7 +69,7 @@ def predict_cmd(
 def run_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
-    method: str = typer.Option("auto", help="repair for pairs judged not composable: auto, none, origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support"),
+    method: str = typer.Option("auto", help="repair for pairs judged not composable: auto, none, origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune"),
     budget: int = typer.Option(50_000, help="env steps each missing adaptation may train for (cached ones cost nothing)"),
     episodes: int = typer.Option(20, min=1),
     seed: int = typer.Option(0),
@@ -159,7 +159,7 @@ def probe_cmd(
 def adapt_cmd(
     upstream: str,
     downstream: str,
-    method: str = typer.Option(..., help="origin, origin-finetune, rm-centroid, rm-median, rm-density or rm-support"),
+    method: str = typer.Option(..., help="origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support or rm-support-finetune"),
     domain: str = DomainOpt,
     budget: int = typer.Option(50_000, help="env steps the retraining may use"),
     seed: int = typer.Option(0),
@@ -204,7 +204,7 @@ def evaluate_option_cmd(
 def evaluate_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
-    variants: str = typer.Option("independent", help="comma-separated: independent, auto (the repair `run --method auto` picks per pair) and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support)"),
+    variants: str = typer.Option("independent", help="comma-separated: independent, auto (the repair `run --method auto` picks per pair) and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune)"),
     sets: int = typer.Option(100, min=1, help="sets per sequence (the paper: 100)"),
     episodes_per_set: int = typer.Option(10, min=1, help="episodes per set (the paper: 10)"),
     seed: int = typer.Option(0),

@@ -86,6 +86,7 @@ class AdaptContext:
 class Adapter(ABC):
     name: str
     retrains: str  # "upstream" or "downstream"
+    warm_starts = False  # True: continues the retrained option's own policy instead of starting from scratch
 
     @abstractmethod
     def job(self, ctx: AdaptContext) -> TrainingJob:
@@ -223,7 +224,7 @@ class OriginAdapter(Adapter):
 class OriginFinetuneAdapter(Adapter):
     """Origin-finetune (ours): warm-start the downstream policy, train from upstream ends mixed with its own origin."""
 
-    name, retrains = "origin-finetune", "downstream"
+    name, retrains, warm_starts = "origin-finetune", "downstream", True
 
     def job(self, ctx):
         start = Mixture([(StatePool(ctx.upstream.successful_ends().states), 0.5), (OwnOrigin(), 0.5)])
@@ -270,7 +271,14 @@ class SupportAdapter(Adapter):
         pos, quat = ctx.domain.start_pose(down.name, good.view())
         pose = lambda f, _d=ctx.domain, _o=down.name: _d.start_pose(_o, f)  # noqa: E731
         task = SupportTask(ctx.upstream.spec, pose, ctx.domain.oracle_embedding, competence, pos, quat)
-        return option_job(ctx.domain, ctx.upstream.name, task=task)
+        warm_start = ctx.library.entry(ctx.upstream.name).path / "model.zip" if self.warm_starts else None
+        return option_job(ctx.domain, ctx.upstream.name, task=task, warm_start=warm_start)
+
+
+class SupportFinetuneAdapter(SupportAdapter):
+    """RM-Support-finetune (ours): RM-Support warm-started from the upstream's own policy, which already does its job."""
+
+    name, warm_starts = "rm-support-finetune", True
 
 
 ADAPTERS: dict[str, Adapter] = {
@@ -282,6 +290,7 @@ ADAPTERS: dict[str, Adapter] = {
         GoalSampleAdapter("rm-median"),
         GoalSampleAdapter("rm-density"),
         SupportAdapter(),
+        SupportFinetuneAdapter(),
     )
 }
 

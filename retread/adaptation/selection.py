@@ -35,7 +35,7 @@ def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction) -> 
     """Samples an adaptation not yet in the zoo is expected to need."""
     retrained = library.entry(adapter.retrained(pair.upstream, pair.downstream)).manifest
     samples = retrained.get("samples_to_convergence") or retrained["steps"]
-    if adapter.name == "origin-finetune":
+    if adapter.warm_starts:
         return WARM_START_COST * samples, f"~{WARM_START_COST:.0%} of {samples} (warm start)"
     return float(samples), f"~{samples} (independent training of {adapter.retrained(pair.upstream, pair.downstream)})"
 

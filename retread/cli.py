@@ -163,16 +163,20 @@ def adapt_cmd(
     domain: str = DomainOpt,
     budget: int = typer.Option(50_000, help="env steps the retraining may use"),
     seed: int = typer.Option(0),
-    upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from"),
+    upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from (origin methods)"),
+    after: Optional[str] = typer.Option(None, help="the option (or adapted entry) run before UPSTREAM in the plan: "
+                                                   "result methods retrain UPSTREAM from where it really ends"),
     measure_episodes: int = typer.Option(200, help="episodes to measure pair success before and after"),
 ):
     """Adapt the pair UPSTREAM -> DOWNSTREAM with METHOD (cached in the zoo)."""
-    from retread.adaptation.adapters import get_adapter
+    from retread.adaptation.adapters import get_adapter, parse_context
     from retread.adaptation.library import Library
 
     adapter = get_adapter(method)
-    result = adapter.adapt(Library.of(domain), upstream, downstream, budget, seed=seed, upstream_variant=upstream_variant,
-                           measure_episodes=measure_episodes, progress=sys.stdout.isatty())
+    library = Library.of(domain)
+    context = parse_context(library, after) if after else None
+    result = adapter.adapt(library, upstream, downstream, budget, seed=seed, upstream_variant=upstream_variant,
+                           context=context, measure_episodes=measure_episodes, progress=sys.stdout.isatty())
     state = "converged" if result.converged else "NOT converged (kept as partial, never used as converged)"
     console.print(f"{result.variant}: {state}, {result.samples} samples{' (cached)' if result.cached else ''}")
     for when in ("before", "after"):

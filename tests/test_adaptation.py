@@ -76,6 +76,41 @@ def test_unconverged_adaptation_is_never_used(library, tiny):
 
 
 @needs_zoo
+def test_result_method_in_context_trains_the_upstream_from_where_the_option_before_it_ends(library, tiny):
+    from scipy.spatial import cKDTree
+
+    adapted = get_adapter("rm-centroid").adapt(library, "carry", "place", TINY_BUDGET, context=("lift", None),
+                                               measure_episodes=2, log=lambda _: None)
+    assert adapted.variant == "carry__rm-centroid__lift-carry-place" and adapted.context == ("lift", None)
+    manifest = adapted.entry.manifest
+    assert manifest["context"] == ["lift", None] and "--after lift" in manifest["command"]
+    assert manifest["parents"]["lift"] == library.entry("lift").manifest["files"]["model.zip"]
+    lift_ends = library.record("lift").successful_ends().states
+    starts = library.record("carry", adapted.variant).origin.states
+    assert np.all(cKDTree(lift_ends).query(starts)[0] < 1e-9)  # every carry episode started at a real lift end
+    again = get_adapter("rm-centroid").adapt(library, "carry", "place", TINY_BUDGET, context=("lift", None),
+                                             measure_episodes=2, log=lambda _: None)
+    assert again.cached and again.variant == adapted.variant
+
+
+@needs_zoo
+def test_repair_runs_result_methods_in_the_plans_context(library, tiny):
+    from retread.planning.predict import predict
+
+    pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream in ("lift", "carry")]
+    for p in pairs:
+        p.verdict = "composable" if p.upstream == "lift" else "not composable"
+    planned = repair(library, pairs, "rm-median", 50_000, train=False, log=lambda _: None)
+    assert planned.variants == {"carry": "carry__rm-median__lift-carry-place"}
+    assert planned.missing == ["retread adapt carry place --method rm-median --budget 50000 --seed 0 "
+                               "--domain kinematic --after lift"]
+    # an adaptation of the pair made without the context is reused rather than trained again
+    get_adapter("rm-median").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    reused = repair(library, pairs, "rm-median", TINY_BUDGET, train=False, log=lambda _: None)
+    assert reused.missing == [] and [(a.variant, a.cached) for a in reused.adaptations] == [("carry__rm-median__carry-place", True)]
+
+
+@needs_zoo
 def test_auto_selection_says_why(library):
     from retread.planning.predict import predict
 
@@ -114,6 +149,12 @@ def test_bad_input(library, tiny):
         get_adapter("origin").adapt(library, "reach", "carry", TINY_BUDGET, log=lambda _: None)
     with pytest.raises(RetreadError, match="cannot converge"):
         get_adapter("origin").adapt(library, "reach", "grasp", 50, log=lambda _: None)
+    with pytest.raises(RetreadError, match="--after does not apply"):
+        get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, context=("lift", None), log=lambda _: None)
+    with pytest.raises(RetreadError, match="pass the option before it with --after"):
+        get_adapter("rm-support").adapt(library, "carry", "place", TINY_BUDGET, upstream_variant="carry__x", log=lambda _: None)
+    with pytest.raises(RetreadError, match="not adjacent"):
+        get_adapter("rm-support").adapt(library, "carry", "place", TINY_BUDGET, context=("reach", None), log=lambda _: None)
 
 
 # --- goal selection (paper section V.B) ---------------------------------------------------------------

@@ -12,6 +12,13 @@
 The adapted option is stored in the zoo like an independent one, with a
 manifest naming method, pair, budget, samples and parent hashes; asking again
 for the same adaptation returns the cached one.
+
+Sequence context: a result method given the option that runs before the
+upstream in the plan (``context``) retrains the upstream from where that option
+really ends, not from the upstream's own origin set, and measures the pair from
+there. In a chain the upstream starts from those states, and options trained
+from their own origin can end differently there (Kinova3: lift hands carry a
+tilted cup; carry keeps the tilt; place tips it).
 """
 
 from __future__ import annotations
@@ -52,6 +59,7 @@ class Adaptation:
     cached: bool = False
     note: str = ""
     upstream_variant: str | None = None  # the adapted upstream this pair chains from, if any
+    context: "Context | None" = None  # (option, variant) run before the upstream, for the result methods
 
     def pair_options(self) -> tuple[tuple[str, str | None], tuple[str, str | None]]:
         """The repaired pair as (option, zoo variant) for upstream and downstream, as :func:`measure_pair` takes it."""
@@ -69,6 +77,21 @@ def pair_options(upstream: str, downstream: str, upstream_variant: str | None = 
     return (upstream, up_variant), (downstream, down_variant)
 
 
+# The option that runs before the upstream in the plan, and its adapted variant (None: the zoo's own).
+Context = tuple[str, "str | None"]
+
+
+def context_label(context: Context) -> str:
+    return context[1] or context[0]
+
+
+def parse_context(library: Library, name: str) -> Context:
+    """``lift`` -> ("lift", None); an adapted entry such as ``lift__origin__grasp-lift`` -> ("lift", that entry)."""
+    option = name.split("__", 1)[0]
+    library.entry(option, None if name == option else name)  # an unknown option or entry: the error names the fix
+    return option, None if name == option else name
+
+
 @dataclass
 class AdaptContext:
     library: Library
@@ -77,10 +100,16 @@ class AdaptContext:
     seed: int
     oracle: Oracle = field(repr=False, default=None)
     upstream_variant: str | None = None
+    context: OptionRecord | None = None  # the record of the option run before the upstream, if given
 
     @property
     def domain(self):
         return self.library.domain
+
+    @property
+    def upstream_start(self) -> StatePool | None:
+        """Where the upstream starts in the plan when a context is given: the context option's real ends."""
+        return StatePool(self.context.successful_ends().states) if self.context is not None else None
 
 
 class Adapter(ABC):
@@ -95,17 +124,29 @@ class Adapter(ABC):
     def describe(self) -> str:
         return (self.__doc__ or self.name).strip().splitlines()[0]
 
-    def variant(self, upstream: str, downstream: str, upstream_variant: str | None = None) -> str:
-        return f"{self.retrained(upstream, downstream)}__{self.name}__{upstream_variant or upstream}-{downstream}"
+    def variant(self, upstream: str, downstream: str, upstream_variant: str | None = None,
+                context: Context | None = None) -> str:
+        chain = f"{context_label(context)}-" if context else ""
+        return f"{self.retrained(upstream, downstream)}__{self.name}__{chain}{upstream_variant or upstream}-{downstream}"
+
+    def check_chain(self, upstream_variant: str | None, context: Context | None) -> None:
+        if upstream_variant is not None and self.retrains == "upstream":
+            raise RetreadError(f"{self.name} retrains the upstream option itself; it cannot start from the adapted "
+                               f"{upstream_variant!r}; pass the option before it with --after instead")
+        if context is not None and self.retrains == "downstream":
+            raise RetreadError(f"{self.name} retrains the downstream option, so --after does not apply; to chain from an "
+                               "adapted upstream pass --upstream-variant")
 
     def adapt(self, library: Library, upstream: str, downstream: str, budget: int, *, seed: int = 0,
-              upstream_variant: str | None = None, measure_episodes: int = 200, log=print, progress: bool = False) -> Adaptation:
-        """Adapt the pair; ``upstream_variant`` is an adapted upstream to chain from (sequences)."""
+              upstream_variant: str | None = None, context: Context | None = None, measure_episodes: int = 200,
+              log=print, progress: bool = False) -> Adaptation:
+        """Adapt the pair; ``upstream_variant`` is an adapted upstream to chain from (downstream methods),
+        ``context`` the option run before the upstream in the plan (result methods)."""
         domain = library.domain
-        if upstream_variant is not None and self.retrains == "upstream":
-            raise RetreadError(f"{self.name} retrains the upstream option itself; it cannot start from the adapted {upstream_variant!r}")
+        self.check_chain(upstream_variant, context)
         ctx = AdaptContext(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
-                           Oracle(domain.oracle_embedding, pose=domain.start_pose, seed=seed), upstream_variant)
+                           Oracle(domain.oracle_embedding, pose=domain.start_pose, seed=seed), upstream_variant,
+                           library.record(*context) if context else None)
         check_adjacent(ctx)
         retrained = self.retrained(upstream, downstream)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)
@@ -115,13 +156,13 @@ class Adapter(ABC):
                 f"a budget of {budget} steps cannot converge: training first collects {config.algo_kwargs.get('learning_starts', 100)} "
                 f"random steps and evaluates every {config.eval_every}; use --budget {minimum} or more"
             )
-        variant = self.variant(upstream, downstream, upstream_variant)
-        cached = self.reusable(library, upstream, downstream, upstream_variant, budget)
+        variant = self.variant(upstream, downstream, upstream_variant, context)
+        cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context)
         if cached is not None:
             m = cached.manifest
             return Adaptation(self.name, upstream, downstream, m["option"], variant, m["steps"], m["converged"], m["curve"],
                               m["before"], m["after"], cached, cached=True, note="reused from the zoo",
-                              upstream_variant=upstream_variant)
+                              upstream_variant=upstream_variant, context=context)
         run_dir = default_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
             before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
@@ -132,48 +173,53 @@ class Adapter(ABC):
                                progress=progress, log=log)
             entry = publish(run_dir, library.root / "adapted" / variant, {
                 "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
-                "upstream_variant": upstream_variant,
-                "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant),
-                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant),
+                "upstream_variant": upstream_variant, "context": list(context) if context else None,
+                "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant, context),
+                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context),
             })
             after = self._pair_quality(ctx, library, upstream, downstream, variant, measure_episodes, seed)
             write_json_atomic(entry.path / "manifest.json", entry.manifest | {"before": before, "after": after})
         entry = read_entry(entry.path)
         note = "" if result.converged else "did not converge within the budget: kept as a partial policy, marked converged=false, never used as converged"
-        return Adaptation(self.name, upstream, downstream, retrained, variant, result.steps,
-                          result.converged, result.curve, before, after, entry, note=note, upstream_variant=upstream_variant)
+        return Adaptation(self.name, upstream, downstream, retrained, variant, result.steps, result.converged,
+                          result.curve, before, after, entry, note=note, upstream_variant=upstream_variant, context=context)
 
     def retrained(self, upstream: str, downstream: str) -> str:
         return upstream if self.retrains == "upstream" else downstream
 
     def command(self, library: Library, upstream: str, downstream: str, budget: int, seed: int = 0,
-                upstream_variant: str | None = None) -> str:
+                upstream_variant: str | None = None, context: Context | None = None) -> str:
         """The ``retread adapt`` command that makes (or resumes) this adaptation."""
         return (f"retread adapt {upstream} {downstream} --method {self.name} --budget {budget} --seed {seed} "
-                f"--domain {library.domain.name}" + (f" --upstream-variant {upstream_variant}" if upstream_variant else ""))
+                f"--domain {library.domain.name}" + (f" --upstream-variant {upstream_variant}" if upstream_variant else "")
+                + (f" --after {context_label(context)}" if context else ""))
 
     @staticmethod
-    def parents(library: Library, upstream: str, downstream: str, upstream_variant: str | None) -> dict:
-        """SHA-256 of the two policies an adaptation is made from: a cached one counts only for these."""
-        return {upstream: library.entry(upstream, upstream_variant).manifest["files"]["model.zip"],
-                downstream: library.entry(downstream).manifest["files"]["model.zip"]}
+    def parents(library: Library, upstream: str, downstream: str, upstream_variant: str | None,
+                context: Context | None = None) -> dict:
+        """SHA-256 of the policies an adaptation is made from (the pair, and the context's): a cached one counts only for these."""
+        chain = [context] if context else []
+        return {option: library.entry(option, variant).manifest["files"]["model.zip"]
+                for option, variant in [*chain, (upstream, upstream_variant), (downstream, None)]}
 
-    def cached(self, library: Library, upstream: str, downstream: str, upstream_variant: str | None = None) -> ZooEntry | None:
+    def cached(self, library: Library, upstream: str, downstream: str, upstream_variant: str | None = None,
+               context: Context | None = None) -> ZooEntry | None:
         """This pair's adaptation in the zoo, if it was made from the zoo's current parents and measured."""
-        variant = self.variant(upstream, downstream, upstream_variant)
+        variant = self.variant(upstream, downstream, upstream_variant, context)
         retrained = self.retrained(upstream, downstream)
-        if not library.has(retrained, variant) or (upstream_variant is not None and not library.has(upstream, upstream_variant)):
+        needed = [(retrained, variant), (upstream, upstream_variant), *([context] if context else [])]
+        if not all(library.has(option, v) for option, v in needed):
             return None
         entry = library.entry(retrained, variant)
         m = entry.manifest
-        if m.get("parents") != self.parents(library, upstream, downstream, upstream_variant) or "after" not in m:
+        if m.get("parents") != self.parents(library, upstream, downstream, upstream_variant, context) or "after" not in m:
             return None  # made from other parents, or interrupted before it was measured
         return entry
 
     def reusable(self, library: Library, upstream: str, downstream: str, upstream_variant: str | None,
-                 budget: int) -> ZooEntry | None:
+                 budget: int, context: Context | None = None) -> ZooEntry | None:
         """The cached adaptation :meth:`adapt` returns without training: converged, or failed within ``budget``."""
-        entry = self.cached(library, upstream, downstream, upstream_variant)
+        entry = self.cached(library, upstream, downstream, upstream_variant, context)
         if entry is None:
             return None
         return entry if entry.manifest["converged"] or entry.manifest["budget"] >= budget else None
@@ -183,11 +229,18 @@ class Adapter(ABC):
         (_, up_variant), (_, down_variant) = pair_options(upstream, downstream, ctx.upstream_variant,
                                                           self.retrained(upstream, downstream) if variant else None, variant)
         up_record, down_record = library.record(upstream, up_variant), library.record(downstream, down_variant)
-        predicted = ctx.oracle.pair(up_record, down_record)
-        # an adapted upstream starts where it was trained to: its own origin set, not the stager
-        start = StatePool(up_record.origin.states) if up_variant and ctx.upstream_variant == up_variant else None
+        pair = ctx.oracle.pair(up_record, down_record)
+        predicted = pair.predicted_success
+        if ctx.context is not None:  # the pair as the plan runs it: the upstream starts from the context's ends
+            prefix = ctx.oracle.sequence([ctx.context, up_record, down_record]).prefix_success
+            predicted = prefix[-1] / max(prefix[0], 1e-9)
+            start = ctx.upstream_start
+        elif up_variant and ctx.upstream_variant == up_variant:
+            start = StatePool(up_record.origin.states)  # an adapted upstream starts where it was trained to
+        else:
+            start = None
         measured = measure_pair(library, (upstream, up_variant), (downstream, down_variant), episodes, seed + 777, start)
-        return {"predicted": predicted.predicted_success, "verdict": predicted.verdict, "measured": measured}
+        return {"predicted": predicted, "verdict": pair.verdict, "measured": measured}
 
 
 def measure_pair(library: Library, upstream: tuple[str, str | None], downstream: tuple[str, str | None], episodes: int,
@@ -200,16 +253,18 @@ def measure_pair(library: Library, upstream: tuple[str, str | None], downstream:
 
 
 def check_adjacent(ctx: AdaptContext) -> None:
-    """A pair is adjacent when the upstream's real end states satisfy the downstream's INIT (connected)."""
-    ends = ctx.upstream.successful_ends()
-    if len(ends) == 0:
-        raise RetreadError(f"{ctx.upstream.name} never succeeded in its recorded result set; retrain it before adapting")
-    connected = ctx.oracle.connected(ends.view(), ctx.downstream)
-    if connected < 0.9:
-        raise RetreadError(
-            f"{ctx.upstream.name} and {ctx.downstream.name} are not adjacent in any plan: only {connected:.0%} of "
-            f"{ctx.upstream.name}'s end states satisfy INIT of {ctx.downstream.name}; adapt a pair that a plan chains"
-        )
+    """A pair is adjacent when the upstream's real end states satisfy the downstream's INIT (connected);
+    so is the context and the upstream."""
+    for upstream, downstream in [(ctx.upstream, ctx.downstream), *([(ctx.context, ctx.upstream)] if ctx.context else [])]:
+        ends = upstream.successful_ends()
+        if len(ends) == 0:
+            raise RetreadError(f"{upstream.name} never succeeded in its recorded result set; retrain it before adapting")
+        connected = ctx.oracle.connected(ends.view(), downstream)
+        if connected < 0.9:
+            raise RetreadError(
+                f"{upstream.name} and {downstream.name} are not adjacent in any plan: only {connected:.0%} of "
+                f"{upstream.name}'s end states satisfy INIT of {downstream.name}; adapt a pair that a plan chains"
+            )
 
 
 class OriginAdapter(Adapter):
@@ -254,7 +309,7 @@ class GoalSampleAdapter(Adapter):
         goal_pos, goal_quat = self.goal(ctx)
         pose = lambda f, _d=ctx.domain, _o=ctx.downstream.name: _d.start_pose(_o, f)  # noqa: E731
         task = GoalPoseTask(ctx.upstream.spec, pose, goal_pos, goal_quat)
-        return option_job(ctx.domain, ctx.upstream.name, task=task)
+        return option_job(ctx.domain, ctx.upstream.name, task=task, start=ctx.upstream_start)
 
 
 class SupportAdapter(Adapter):
@@ -272,7 +327,7 @@ class SupportAdapter(Adapter):
         pose = lambda f, _d=ctx.domain, _o=down.name: _d.start_pose(_o, f)  # noqa: E731
         task = SupportTask(ctx.upstream.spec, pose, ctx.domain.oracle_embedding, competence, pos, quat)
         warm_start = ctx.library.entry(ctx.upstream.name).path / "model.zip" if self.warm_starts else None
-        return option_job(ctx.domain, ctx.upstream.name, task=task, warm_start=warm_start)
+        return option_job(ctx.domain, ctx.upstream.name, task=task, warm_start=warm_start, start=ctx.upstream_start)
 
 
 class SupportFinetuneAdapter(SupportAdapter):

@@ -7,13 +7,19 @@ the oracle says the pair would reach once composable (the product of the two
 options' own success rates) minus what it predicts now, and the cost is the
 samples the retrained option needed to converge independently (its manifest),
 scaled down for warm starts.
+
+A method that retrains the upstream is run in the plan's context: the upstream
+learns from where the option before it really ends. An adaptation of the same
+pair made without that context is still reused when it is all the zoo has, and
+the reason says so; one made in context wins over it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from retread.adaptation.adapters import ADAPTERS, Adaptation, Adapter, get_adapter
+from retread.adaptation.adapters import ADAPTERS, Adaptation, Adapter, Context, context_label, get_adapter
+from retread.skills.zoo import ZooEntry
 from retread.adaptation.library import Library
 from retread.composability.oracle import PairPrediction
 from retread.errors import choose
@@ -40,22 +46,36 @@ def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction) -> 
     return float(samples), f"~{samples} (independent training of {adapter.retrained(pair.upstream, pair.downstream)})"
 
 
+def chain_of(adapter: Adapter, upstream_variant: str | None, context: Context | None):
+    """What ``adapter`` chains from in the plan: an adapted upstream (downstream methods) or the context (result methods)."""
+    return (None, context) if adapter.retrains == "upstream" else (upstream_variant, None)
+
+
+def cached_in_plan(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None,
+                   context: Context | None) -> tuple[ZooEntry | None, bool]:
+    """The zoo's adaptation of this pair for the plan, and whether it was made in the plan's context."""
+    up_variant, chain = chain_of(adapter, upstream_variant, context)
+    entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain)
+    if entry is not None or chain is None:
+        return entry, True
+    return adapter.cached(library, pair.upstream, pair.downstream, up_variant), False
+
+
 def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str | None,
-                   budget: int | None = None) -> tuple[Adapter | None, str]:
+                   budget: int | None = None, context: Context | None = None) -> tuple[Adapter | None, str]:
     """The adapter with the highest predicted gain per sample, and a sentence saying why.
 
     Converged adaptations already in the zoo cost nothing more; among them the one with the
     highest measured pair success wins. One that used its budget without converging is tried
     again only with a larger ``budget`` (it resumes). Otherwise: the oracle's predicted gain
-    per estimated sample. ``None`` when every adapter has failed within ``budget``."""
+    per estimated sample. ``None`` when every adapter has failed within ``budget``. With a
+    ``context``, an adaptation made in it beats one made without."""
     up, down = library.record(pair.upstream, upstream_variant), library.record(pair.downstream)
     target = up.own_success() * down.own_success()
     gain = max(0.0, target - pair.predicted_success)
-    best, best_score, why = None, (-1, -1.0), ""
+    best, best_score, why = None, (-1, -1, -1.0), ""
     for adapter in ADAPTERS.values():
-        if upstream_variant is not None and adapter.retrains == "upstream":
-            continue  # cannot retrain an upstream that is itself an adaptation of another pair
-        entry = adapter.cached(library, pair.upstream, pair.downstream, upstream_variant)
+        entry, in_context = cached_in_plan(library, adapter, pair, upstream_variant, context)
         cached = entry.manifest if entry is not None else None
         if cached is not None and not cached["converged"]:
             if budget is None or budget <= cached["budget"]:
@@ -63,11 +83,12 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
             cached = None  # a larger budget resumes it
         if cached is not None:
             after = cached["after"]["measured"]["rate"]
-            score = (1, after)
-            reason = f"{adapter.name}: already adapted in the zoo, measured pair success {after:.0%} after repair"
+            score = (1, int(in_context), after)
+            reason = (f"{adapter.name}: already adapted in the zoo, measured pair success {after:.0%} after repair"
+                      + ("" if in_context else f" (made without the plan's context, {context_label(context)} before it)"))
         else:
             cost, cost_why = estimated_cost(library, adapter, pair)
-            score = (0, gain / cost)
+            score = (0, 0, gain / cost)
             reason = (f"{adapter.name}: predicted gain {gain:.0%} ({pair.predicted_success:.0%} -> {target:.0%}) "
                       f"for {cost_why} samples")
         if score > best_score:
@@ -89,27 +110,33 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
     out = Repair()
     if method == "none":
         return out
-    for pair in pairs:
+    for position, pair in enumerate(pairs):
         if pair.verdict == "composable":
             continue
         upstream_variant = out.variants.get(pair.upstream)
+        before = pairs[position - 1].upstream if position else None
+        context = (before, out.variants.get(before)) if before else None
         if method == "auto":
-            adapter, why = choose_adapter(library, pair, upstream_variant, budget)
+            adapter, why = choose_adapter(library, pair, upstream_variant, budget, context)
             if adapter is None:
                 out.reasons.append(f"{pair.upstream} → {pair.downstream}: {why}; kept the independent options")
                 continue
         else:
             adapter, why = get_adapter(method), f"{method}: chosen by the caller"
-        if upstream_variant is not None and adapter.retrains == "upstream":
-            # the upstream was already replaced by the previous pair's repair; retraining it again would undo that
-            out.reasons.append(f"{pair.upstream} → {pair.downstream}: skipped ({pair.upstream} is already adapted)")
+        up_variant, chain = chain_of(adapter, upstream_variant, context)
+        # an upstream retrained from the context's ends supersedes an earlier adaptation of it: it starts there too
+        entry, in_context = cached_in_plan(library, adapter, pair, upstream_variant, context)
+        if entry is not None and not in_context and (entry.manifest["converged"] or entry.manifest["budget"] >= budget):
+            chain = None  # reuse the zoo's adaptation made without the context rather than train another
+            if method != "auto":  # auto's reason says so already
+                why += f" (reused; made without the plan's context, {context_label(context)} before {pair.upstream})"
+        if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain) is None:
+            out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain))
+            out.variants[adapter.retrained(pair.upstream, pair.downstream)] = adapter.variant(
+                pair.upstream, pair.downstream, up_variant, chain)
             continue
-        if not train and adapter.reusable(library, pair.upstream, pair.downstream, upstream_variant, budget) is None:
-            out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, upstream_variant))
-            out.variants[adapter.retrained(pair.upstream, pair.downstream)] = adapter.variant(pair.upstream, pair.downstream, upstream_variant)
-            continue
-        adaptation = adapter.adapt(library, pair.upstream, pair.downstream, budget, seed=seed,
-                                   upstream_variant=upstream_variant, measure_episodes=measure_episodes, log=log)
+        adaptation = adapter.adapt(library, pair.upstream, pair.downstream, budget, seed=seed, upstream_variant=up_variant,
+                                   context=chain, measure_episodes=measure_episodes, log=log)
         out.adaptations.append(adaptation)
         if adaptation.converged:
             out.variants[adaptation.retrained] = adaptation.variant

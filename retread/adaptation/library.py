@@ -11,7 +11,7 @@ from retread.domains import get_domain
 from retread.domains.base import Domain
 from retread.errors import RetreadError
 from retread.skills.option import Option, SB3Policy
-from retread.skills.zoo import ZooEntry, list_entries, read_entry
+from retread.skills.zoo import ZooEntry, entry_dir, list_entries, locate_entry, read_entry
 
 
 @dataclass
@@ -32,7 +32,7 @@ class Library:
         return Path(self.zoo) if self.zoo is not None else self.domain.zoo_dir
 
     def entry_path(self, option: str, variant: str | None = None) -> Path:
-        return self.root / option if variant is None else self.root / "adapted" / variant
+        return entry_dir(self.root, option, variant)
 
     def has(self, option: str, variant: str | None = None) -> bool:
         return (self.entry_path(option, variant) / "manifest.json").exists()
@@ -43,12 +43,7 @@ class Library:
                 f"the plan needs option {option!r}, which domain {self.domain.name!r} does not define; "
                 f"it defines {', '.join(self.domain.option_names)}"
             )
-        path = self.entry_path(option, variant)
-        if not (path / "manifest.json").exists():
-            what = f"option {option!r}" if variant is None else f"adapted option {variant!r}"
-            raise RetreadError(
-                f"no trained {what} in {self.root}; train it with `retread train {option} --domain {self.domain.name}`"
-            )
+        path = locate_entry(self.root, option, variant, self.domain.name)
         known = self._verified.get(path)
         if known is None or known[0] != _signature(path, known[1]):
             entry = read_entry(path)

@@ -14,7 +14,7 @@ from retread.skills.option import SB3Policy
 from retread.skills.rollout import SOURCE_CODES, merge_sets
 from retread.skills.samples import SampleSet
 from retread.skills.training import TrainingJob, TrainResult, probe_set, train
-from retread.skills.zoo import ZooEntry, library_versions, publish, read_entry
+from retread.skills.zoo import ZooEntry, library_versions, locate_entry, publish, read_entry
 
 
 def option_job(
@@ -85,10 +85,7 @@ def reprobe(domain: Domain, option: str, episodes: int | None = None, *, variant
     which command made the new probes. ``variant`` names an adapted entry of
     ``option``. Returns the entry and the new probe episodes.
     """
-    root = zoo or domain.zoo_dir
-    path = root / option if variant is None else root / "adapted" / variant
-    if not (path / "manifest.json").exists():
-        raise RetreadError(f"no trained {variant or option!r} in {root}; train it with `retread train {option} --domain {domain.name}`")
+    path = locate_entry(zoo or domain.zoo_dir, option, variant, domain.name)
     entry = read_entry(path)
     if entry.option != option:
         raise RetreadError(f"{variant!r} is an adaptation of {entry.option}, not of {option}")

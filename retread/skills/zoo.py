@@ -94,6 +94,20 @@ class ZooEntry:
         )
 
 
+def entry_dir(root: Path, option: str, variant: str | None = None) -> Path:
+    """Where ``option`` (or its adapted ``variant``) lives in the zoo at ``root``."""
+    return root / option if variant is None else root / "adapted" / variant
+
+
+def locate_entry(root: Path, option: str, variant: str | None, domain: str) -> Path:
+    """:func:`entry_dir`, or an error naming the command that trains the entry if it is absent."""
+    path = entry_dir(root, option, variant)
+    if not (path / "manifest.json").exists():
+        what = f"option {option!r}" if variant is None else f"adapted option {variant!r}"
+        raise RetreadError(f"no trained {what} in {root}; train it with `retread train {option} --domain {domain}`")
+    return path
+
+
 def read_entry(path: Path, verify: bool = True) -> ZooEntry:
     manifest_path = Path(path) / "manifest.json"
     if not manifest_path.exists():

@@ -317,6 +317,22 @@ def test_competence_recovers_a_sigmoid():
     assert np.mean(np.abs(got - sigmoid(2 * grid))) < 0.1
 
 
+def test_competence_metric_weights_the_dimensions_that_predict_success():
+    """Success depends on x only; three broad nuisance dimensions blur an unweighted k-NN, not the relevance metric."""
+    rng = np.random.default_rng(21)
+    n = 3000
+    starts = features(n, pos=rng.uniform(-3, 3, (n, 3)), x=rng.uniform(-3, 3, n))
+    success = starts[:, -1] > 0
+    record = make_record("down", origin=starts, result=starts, result_success=success, ep_starts=starts, ep_success=success)
+    grid = np.linspace(-1.5, 1.5, 61)
+    queries = embed(view(features(len(grid), pos=rng.uniform(-3, 3, (len(grid), 3)), x=grid)))
+    error = {metric: np.mean(np.abs(CompetenceModel(record, embed, metric=metric).predict(queries) - (grid > 0)))
+             for metric in ("relevance", "standardised")}
+    assert error["relevance"] < 0.05 < error["standardised"]
+    with pytest.raises(RetreadError, match="did you mean 'relevance'"):
+        CompetenceModel(record, embed, metric="relevanse")
+
+
 def test_pair_competence_is_p_up_times_mean_true_success():
     rng = np.random.default_rng(14)
     down = competence_record(rng, 8000, lambda x: sigmoid(2 * x))

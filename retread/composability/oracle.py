@@ -23,6 +23,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
+from sklearn.linear_model import LogisticRegression
 
 from retread.composability.distance import PoseIndex
 from retread.composability.sets import OptionRecord
@@ -109,22 +110,50 @@ class _Standardiser:
 FORWARD_DRAWS_SEED = 0
 
 
-class CompetenceModel:
-    """k-NN estimate of P(success | start) and of the end state, from an option's own episodes."""
+def relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.ndarray:
+    """Per-dimension weights in [0, 1]: |coefficient| of a logistic fit of success on the standardised starts.
 
-    def __init__(self, record: OptionRecord, embed: Embedding, k: int = 15):
+    Unweighted, every embedding dimension counts the same, so a k-NN query in 14
+    dimensions takes its neighbours from whatever dense cluster is nearest overall.
+    Kinova3 place then predicted 98 % from carry ends where it succeeds 71 % of the
+    time: the cup's tilt, which decides whether place tips it, was one dimension
+    among many. With uniform weights when success does not vary.
+    """
+    if len(np.unique(success)) < 2:
+        return np.ones(standardised.shape[1])
+    coef = np.abs(LogisticRegression(C=1.0, max_iter=2000).fit(standardised, success).coef_[0])
+    return coef / coef.max() if coef.max() > 0 else np.ones_like(coef)
+
+
+COMPETENCE_METRICS = ("relevance", "standardised")
+
+
+class CompetenceModel:
+    """k-NN estimate of P(success | start) and of the end state, from an option's own episodes.
+
+    ``metric="relevance"`` (default) weights the standardised embedding dimensions by
+    :func:`relevance_weights` for the success estimate; ``"standardised"`` weights them
+    equally (the earlier model, kept as the ablation). End states are drawn by plain
+    standardised distance either way: what predicts success is not what predicts the end.
+    """
+
+    def __init__(self, record: OptionRecord, embed: Embedding, k: int = 15, metric: str = "relevance"):
+        choose("competence metric", metric, COMPETENCE_METRICS)
         episodes = record.episodes
         starts = embed(episodes.view())
         self.standardise = _Standardiser(starts)
-        self.tree = cKDTree(self.standardise(starts))
         self.success = episodes.extras["success"].astype(float)
+        standardised = self.standardise(starts)
+        self.weights = (relevance_weights(standardised, self.success) if metric == "relevance"
+                        else np.ones(standardised.shape[1]))
+        self.tree = cKDTree(standardised * self.weights)
         self.k = min(k, len(self.success))
         ok = episodes.extras["success"]
-        self.success_tree = cKDTree(self.standardise(starts[ok])) if ok.any() else None
+        self.success_tree = cKDTree(standardised[ok]) if ok.any() else None
         self.success_ends = episodes.extras["end_features"][ok]
 
     def predict(self, embedded: np.ndarray) -> np.ndarray:
-        _, idx = self.tree.query(self.standardise(embedded), k=self.k)
+        _, idx = self.tree.query(self.standardise(embedded) * self.weights, k=self.k)
         return self.success[idx.reshape(len(embedded), -1)].mean(axis=1)
 
     def forward(self, embedded: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -166,8 +195,10 @@ class Oracle:
         rotation_weight: float = 1.0,
         bootstrap: int = 500,
         seed: int = 0,
+        competence_metric: str = "relevance",
     ):
         self.embed = embed
+        self.competence_metric = choose("competence metric", competence_metric, COMPETENCE_METRICS)
         self.pose = pose
         self.estimator = choose("estimator", estimator, ESTIMATORS)
         self.threshold = threshold
@@ -184,7 +215,7 @@ class Oracle:
         for known, model in self._competence:
             if known is record:
                 return model
-        model = CompetenceModel(record, self.embed)
+        model = CompetenceModel(record, self.embed, metric=self.competence_metric)
         self._competence.append((record, model))
         return model
 

@@ -3,6 +3,7 @@ caching, selection and bad input. Runs in a temporary copy of the zoo: the shipp
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -63,6 +64,14 @@ def test_cached_adaptation_is_reused(library, tiny):
     first = adapter.adapt(library, "lift", "carry", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
     again = adapter.adapt(library, "lift", "carry", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
     assert again.cached and again.variant == first.variant and again.samples == first.samples
+    # the measured success is the manifest's, the prediction today's oracle's, not the one recorded with it
+    manifest_path = first.entry.path / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["after"]["predicted"] = -1.0
+    manifest_path.write_text(json.dumps(manifest))
+    third = adapter.adapt(library, "lift", "carry", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    assert third.after["predicted"] == pytest.approx(first.after["predicted"])
+    assert third.after["measured"] == first.after["measured"]
 
 
 @needs_zoo

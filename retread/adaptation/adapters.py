@@ -160,8 +160,11 @@ class Adapter(ABC):
         cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context)
         if cached is not None:
             m = cached.manifest
+            # measured success is the manifest's; the prediction is today's oracle's (the one recorded may predate it)
+            before, after = ({**m[when], **self._pair_quality(ctx, library, upstream, downstream, v, None, seed)}
+                             for when, v in (("before", None), ("after", variant)))
             return Adaptation(self.name, upstream, downstream, m["option"], variant, m["steps"], m["converged"], m["curve"],
-                              m["before"], m["after"], cached, cached=True, note="reused from the zoo",
+                              before, after, cached, cached=True, note="reused from the zoo",
                               upstream_variant=upstream_variant, context=context)
         run_dir = default_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
@@ -225,7 +228,8 @@ class Adapter(ABC):
         return entry if entry.manifest["converged"] or entry.manifest["budget"] >= budget else None
 
     def _pair_quality(self, ctx: AdaptContext, library: Library, upstream: str, downstream: str, variant: str | None,
-                      episodes: int, seed: int) -> dict:
+                      episodes: int | None, seed: int) -> dict:
+        """Predicted (and, unless ``episodes`` is None, measured) success of the pair, as the plan runs it."""
         (_, up_variant), (_, down_variant) = pair_options(upstream, downstream, ctx.upstream_variant,
                                                           self.retrained(upstream, downstream) if variant else None, variant)
         up_record, down_record = library.record(upstream, up_variant), library.record(downstream, down_variant)
@@ -239,6 +243,8 @@ class Adapter(ABC):
             start = StatePool(up_record.origin.states)  # an adapted upstream starts where it was trained to
         else:
             start = None
+        if episodes is None:
+            return {"predicted": predicted, "verdict": pair.verdict}
         measured = measure_pair(library, (upstream, up_variant), (downstream, down_variant), episodes, seed + 777, start)
         return {"predicted": predicted, "verdict": pair.verdict, "measured": measured}
 

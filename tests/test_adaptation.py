@@ -13,7 +13,7 @@ import retread.adaptation.adapters as adapters_module
 from retread.adaptation.adapters import ADAPTERS, get_adapter
 from retread.adaptation.goals import centroid_goal, density_goal, median_goal
 from retread.adaptation.library import Library
-from retread.adaptation.selection import choose_adapter, repair
+from retread.adaptation.selection import cached_in_plan, choose_adapter, repair
 from retread.composability.distance import pose_distance
 from retread.domains import get_domain
 from retread.errors import RetreadError
@@ -113,10 +113,37 @@ def test_repair_runs_result_methods_in_the_plans_context(library, tiny):
     assert planned.variants == {"carry": "carry__rm-median__lift-carry-place"}
     assert planned.missing == ["retread adapt carry place --method rm-median --budget 50000 --seed 0 "
                                "--domain kinematic --after lift"]
-    # an adaptation of the pair made without the context is reused rather than trained again
+    # one made without the context that did not converge is no reason not to try in context
     get_adapter("rm-median").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
-    reused = repair(library, pairs, "rm-median", TINY_BUDGET, train=False, log=lambda _: None)
-    assert reused.missing == [] and [(a.variant, a.cached) for a in reused.adaptations] == [("carry__rm-median__carry-place", True)]
+    again = repair(library, pairs, "rm-median", TINY_BUDGET, train=False, log=lambda _: None)
+    assert again.missing and again.missing[0].endswith("--after lift")
+
+
+def _pretend_converged(entry):
+    path = entry.path / "manifest.json"
+    manifest = json.loads(path.read_text())
+    path.write_text(json.dumps(manifest | {"converged": True}))
+
+
+@needs_zoo
+def test_an_adaptation_made_without_the_context_is_used_only_when_converged_and_the_upstream_is_not_adapted(library, tiny):
+    from retread.planning.predict import predict
+
+    pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream in ("lift", "carry")]
+    for p in pairs:
+        p.verdict = "not composable"
+    without = get_adapter("rm-density").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    _pretend_converged(without.entry)
+    # the upstream of carry -> place is not adapted: the converged entry made without the context is chosen, and auto says so
+    adapter, why = choose_adapter(library, pairs[1], None, context=("lift", None))
+    assert "without the plan's context" in why or adapter.name != "rm-density"
+    only_carry = repair(library, pairs[1:], "rm-density", TINY_BUDGET, train=False, log=lambda _: None)
+    assert only_carry.variants == {"carry": "carry__rm-density__carry-place"}
+    # once lift -> carry was repaired by a new carry trained from lift's ends, reusing it would undo that: train in context
+    density, context = get_adapter("rm-density"), ("lift", None)
+    entry, in_context = cached_in_plan(library, density, pairs[1], None, context, TINY_BUDGET)
+    assert (entry.path, in_context) == (without.entry.path, False)
+    assert cached_in_plan(library, density, pairs[1], "carry__origin__lift-carry", context, TINY_BUDGET) == (None, True)
 
 
 @needs_zoo

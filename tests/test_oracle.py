@@ -333,6 +333,17 @@ def test_competence_metric_weights_the_dimensions_that_predict_success():
         CompetenceModel(record, embed, metric="relevanse")
 
 
+def test_competence_metric_counts_a_dimension_that_matters_both_ways():
+    """Success when |x| < 1 (an offset either side of a target): x still dominates the metric."""
+    rng = np.random.default_rng(22)
+    n = 3000
+    starts = features(n, pos=rng.uniform(-3, 3, (n, 3)), x=rng.uniform(-3, 3, n))
+    success = np.abs(starts[:, -1]) < 1
+    record = make_record("down", origin=starts, result=starts, result_success=success, ep_starts=starts, ep_success=success)
+    weights = CompetenceModel(record, embed).weights
+    assert weights[-1] == 1.0 and np.all(weights[:3] < 0.3)
+
+
 def test_pair_competence_is_p_up_times_mean_true_success():
     rng = np.random.default_rng(14)
     down = competence_record(rng, 8000, lambda x: sigmoid(2 * x))

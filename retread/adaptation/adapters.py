@@ -88,8 +88,11 @@ def context_label(context: Context) -> str:
 def parse_context(library: Library, name: str) -> Context:
     """``lift`` -> ("lift", None); an adapted entry such as ``lift__origin__grasp-lift`` -> ("lift", that entry)."""
     option = name.split("__", 1)[0]
-    library.entry(option, None if name == option else name)  # an unknown option or entry: the error names the fix
-    return option, None if name == option else name
+    variant = None if name == option else name
+    entry = library.entry(option, variant)  # an unknown option or entry: the error names the fix
+    if entry.option != option:
+        raise RetreadError(f"--after {name}: that entry is an adaptation of {entry.option}, not of {option}")
+    return option, variant
 
 
 @dataclass

@@ -51,14 +51,28 @@ def chain_of(adapter: Adapter, upstream_variant: str | None, context: Context | 
     return (None, context) if adapter.retrains == "upstream" else (upstream_variant, None)
 
 
+def final(entry: ZooEntry, budget: int | None) -> bool:
+    """Converged, or failed within ``budget`` (None: any budget); otherwise a larger budget resumes it."""
+    return entry.manifest["converged"] or budget is None or budget <= entry.manifest["budget"]
+
+
 def cached_in_plan(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None,
-                   context: Context | None) -> tuple[ZooEntry | None, bool]:
-    """The zoo's adaptation of this pair for the plan, and whether it was made in the plan's context."""
+                   context: Context | None, budget: int | None) -> tuple[ZooEntry | None, bool]:
+    """The zoo's final adaptation of this pair for the plan (None: train or resume one), and whether it was made
+    in the plan's context.
+
+    In order: converged in context; converged without it, only while the upstream is not already adapted (an
+    upstream trained from its own origin would undo the previous pair's repair); failed in context within
+    ``budget``."""
     up_variant, chain = chain_of(adapter, upstream_variant, context)
     entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain)
-    if entry is not None or chain is None:
+    if entry is not None and entry.manifest["converged"]:
         return entry, True
-    return adapter.cached(library, pair.upstream, pair.downstream, up_variant), False
+    if chain is not None and upstream_variant is None:
+        without = adapter.cached(library, pair.upstream, pair.downstream, up_variant)
+        if without is not None and without.manifest["converged"]:
+            return without, False
+    return (entry, True) if entry is not None and final(entry, budget) else (None, True)
 
 
 def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str | None,
@@ -75,12 +89,10 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
     gain = max(0.0, target - pair.predicted_success)
     best, best_score, why = None, (-1, -1, -1.0), ""
     for adapter in ADAPTERS.values():
-        entry, in_context = cached_in_plan(library, adapter, pair, upstream_variant, context)
+        entry, in_context = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
         cached = entry.manifest if entry is not None else None
         if cached is not None and not cached["converged"]:
-            if budget is None or budget <= cached["budget"]:
-                continue  # failed within this budget already
-            cached = None  # a larger budget resumes it
+            continue  # failed within this budget already
         if cached is not None:
             after = cached["after"]["measured"]["rate"]
             score = (1, int(in_context), after)
@@ -114,8 +126,9 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
         if pair.verdict == "composable":
             continue
         upstream_variant = out.variants.get(pair.upstream)
-        before = pairs[position - 1].upstream if position else None
-        context = (before, out.variants.get(before)) if before else None
+        previous = pairs[position - 1] if position else None
+        chained = previous is not None and previous.downstream == pair.upstream  # pairs of one plan, in order
+        context = (previous.upstream, out.variants.get(previous.upstream)) if chained else None
         if method == "auto":
             adapter, why = choose_adapter(library, pair, upstream_variant, budget, context)
             if adapter is None:
@@ -125,9 +138,9 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
             adapter, why = get_adapter(method), f"{method}: chosen by the caller"
         up_variant, chain = chain_of(adapter, upstream_variant, context)
         # an upstream retrained from the context's ends supersedes an earlier adaptation of it: it starts there too
-        entry, in_context = cached_in_plan(library, adapter, pair, upstream_variant, context)
-        if entry is not None and not in_context and (entry.manifest["converged"] or entry.manifest["budget"] >= budget):
-            chain = None  # reuse the zoo's adaptation made without the context rather than train another
+        entry, in_context = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
+        if entry is not None and not in_context:
+            chain = None  # reuse the zoo's converged adaptation made without the context rather than train another
             if method != "auto":  # auto's reason says so already
                 why += f" (reused; made without the plan's context, {context_label(context)} before {pair.upstream})"
         if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain) is None:

@@ -111,17 +111,20 @@ FORWARD_DRAWS_SEED = 0
 
 
 def relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.ndarray:
-    """Per-dimension weights in [0, 1]: |coefficient| of a logistic fit of success on the standardised starts.
+    """Per-dimension weights in [0, 1]: how strongly each standardised start dimension predicts success.
 
     Unweighted, every embedding dimension counts the same, so a k-NN query in 14
     dimensions takes its neighbours from whatever dense cluster is nearest overall.
     Kinova3 place then predicted 98 % from carry ends where it succeeds 71 % of the
     time: the cup's tilt, which decides whether place tips it, was one dimension
-    among many. With uniform weights when success does not vary.
+    among many. The weight is |a| + |b| of a logistic fit on (z, z^2), so a dimension
+    that matters both ways (an offset from the target, either side) counts too.
+    Uniform when success does not vary.
     """
     if len(np.unique(success)) < 2:
         return np.ones(standardised.shape[1])
-    coef = np.abs(LogisticRegression(C=1.0, max_iter=2000).fit(standardised, success).coef_[0])
+    fit = LogisticRegression(C=1.0, max_iter=2000).fit(np.hstack([standardised, standardised**2]), success)
+    coef = np.abs(fit.coef_[0]).reshape(2, -1).sum(axis=0)
     return coef / coef.max() if coef.max() > 0 else np.ones_like(coef)
 
 

@@ -103,8 +103,10 @@ def locate_entry(root: Path, option: str, variant: str | None, domain: str) -> P
     """:func:`entry_dir`, or an error naming the command that trains the entry if it is absent."""
     path = entry_dir(root, option, variant)
     if not (path / "manifest.json").exists():
-        what = f"option {option!r}" if variant is None else f"adapted option {variant!r}"
-        raise RetreadError(f"no trained {what} in {root}; train it with `retread train {option} --domain {domain}`")
+        if variant is None:
+            raise RetreadError(f"no trained option {option!r} in {root}; train it with `retread train {option} --domain {domain}`")
+        raise RetreadError(f"no adapted option {variant!r} in {root / 'adapted'}; make it with `retread adapt UPSTREAM "
+                           f"DOWNSTREAM --method METHOD --domain {domain}` (`retread zoo list --domain {domain}` lists the entries)")
     return path
 
 

@@ -7,7 +7,9 @@ For each upstream entry (``none``: the zoo's own), the downstream option is run 
 recorded successful end states, one episode per draw. Each episode's start and outcome are held-out
 data the competence model never saw: the table compares the model's mean prediction over those starts
 with the measured success (with its 95 % interval), and how well it ranks them (ROC AUC), for every
-competence metric. Writes the rows as JSON with ``--json PATH``.
+competence metric. ``--at-rest`` adds a row per entry from the same end states with every velocity
+zeroed (does the downstream fail because the upstream ends moving?). Writes the rows as JSON with
+``--json PATH``.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ def main() -> None:
     parser.add_argument("--variants", default="none", help="comma-separated upstream entries; none = the zoo's own")
     parser.add_argument("--episodes", type=int, default=150)
     parser.add_argument("--seed", type=int, default=999)
+    parser.add_argument("--at-rest", action="store_true", help="also run from the end states with velocities zeroed")
     parser.add_argument("--json", default=None, help="also write the rows to this file")
     args = parser.parse_args()
 
@@ -43,20 +46,24 @@ def main() -> None:
     policy = [(args.downstream, library.option(args.downstream).policy)]
     rows = []
     print(f"{'upstream entry':<44} {'measured':>24}  " + "  ".join(f"{m + ' pred / AUC':>22}" for m in models))
-    for name in args.variants.split(","):
+    simulator = domain.make_simulator() if args.at_rest else None
+    starts_of = {"as recorded": lambda states: states}
+    if simulator is not None:
+        starts_of["at rest"] = lambda states: np.array([simulator.at_rest(s) for s in states])
+    for name, how in ((n, h) for n in args.variants.split(",") for h in starts_of):
         variant = None if name == "none" else name
         ends = library.record(args.upstream, variant).successful_ends()
-        outcomes = measure_chain(domain, policy, args.episodes, args.seed, StatePool(ends.states))
+        outcomes = measure_chain(domain, policy, args.episodes, args.seed, StatePool(starts_of[how](ends.states)))
         success = np.array([o.success for o in outcomes])
         starts = down.origin.layout.view(np.array([o.steps[0].start_features for o in outcomes]))
         measured = rate_with_interval(success)
-        row = {"upstream": variant or args.upstream, "measured": measured, "metrics": {}}
+        row = {"upstream": variant or args.upstream, "starts": how, "measured": measured, "metrics": {}}
         for metric, model in models.items():
             predicted = model.predict(domain.oracle_embedding(starts))
             auc = float(roc_auc_score(success, predicted)) if 0 < success.mean() < 1 else float("nan")
             row["metrics"][metric] = {"predicted": float(predicted.mean()), "auc": auc}
         rows.append(row)
-        print(f"{row['upstream']:<44} {measured['rate']:7.1%} [{measured['low']:.1%}, {measured['high']:.1%}]  "
+        print(f"{row['upstream'] + ('' if how == 'as recorded' else ', at rest'):<44} {measured['rate']:7.1%} [{measured['low']:.1%}, {measured['high']:.1%}]  "
               + "  ".join(f"{v['predicted']:>13.1%} / {v['auc']:.2f}" for v in row["metrics"].values()), flush=True)
     if args.json:
         with open(args.json, "w") as f:

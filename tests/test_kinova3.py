@@ -151,6 +151,18 @@ def test_new_scene_is_reproducible_from_the_rng(sim):
     np.testing.assert_array_equal(a, sim.features())
 
 
+def test_at_rest_zeroes_the_velocities_and_keeps_the_pose(sim):
+    sim.new_scene(np.random.default_rng(7))
+    for _ in range(5):
+        sim.step(np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    moving = sim.get_state()
+    features = sim.features()
+    assert np.abs(sim.d.qvel).max() > 1e-3
+    sim.set_state(sim.at_rest(moving))
+    assert np.abs(sim.d.qvel).max() == 0.0
+    np.testing.assert_allclose(sim.features(), features)
+
+
 def test_feature_conventions(domain, sim):
     rng = np.random.default_rng(12)
     for option in OPTIONS:

@@ -61,6 +61,11 @@ class Simulator(ABC):
     def violations(self) -> tuple[str, ...]:
         """Names of the environment constraints violated now (collision, cup tipped, ...)."""
 
+    def at_rest(self, state: np.ndarray) -> np.ndarray:
+        """``state`` with every velocity zeroed: does the next option fail because this one ends moving?
+        A simulator without velocities returns it unchanged."""
+        return np.array(state, dtype=np.float64)
+
     def close(self) -> None:
         pass
 

@@ -374,6 +374,12 @@ class Kinova3Simulator(Simulator):
             )
         return state
 
+    def at_rest(self, state: np.ndarray) -> np.ndarray:
+        state = self.check_state(state).copy()
+        qvel = len(_HEADER) + 1 + self.m.nq  # the MuJoCo state starts with time, then qpos, then qvel
+        state[qvel : qvel + self.m.nv] = 0.0
+        return state
+
     def set_state(self, state: np.ndarray) -> None:
         state = self.check_state(state)
         p = state[len(_HEADER) :]

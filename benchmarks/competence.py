@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections import Counter
 
 import numpy as np
 from sklearn.metrics import roc_auc_score
@@ -57,14 +58,17 @@ def main() -> None:
         success = np.array([o.success for o in outcomes])
         starts = down.origin.layout.view(np.array([o.steps[0].start_features for o in outcomes]))
         measured = rate_with_interval(success)
-        row = {"upstream": variant or args.upstream, "starts": how, "measured": measured, "metrics": {}}
+        failures = Counter(o.steps[0].reason for o in outcomes if not o.success)
+        row = {"upstream": variant or args.upstream, "starts": how, "measured": measured, "failures": dict(failures),
+               "metrics": {}}
         for metric, model in models.items():
             predicted = model.predict(domain.oracle_embedding(starts))
             auc = float(roc_auc_score(success, predicted)) if 0 < success.mean() < 1 else float("nan")
             row["metrics"][metric] = {"predicted": float(predicted.mean()), "auc": auc}
         rows.append(row)
         print(f"{row['upstream'] + ('' if how == 'as recorded' else ', at rest'):<44} {measured['rate']:7.1%} [{measured['low']:.1%}, {measured['high']:.1%}]  "
-              + "  ".join(f"{v['predicted']:>13.1%} / {v['auc']:.2f}" for v in row["metrics"].values()), flush=True)
+              + "  ".join(f"{v['predicted']:>13.1%} / {v['auc']:.2f}" for v in row["metrics"].values())
+              + "  failures: " + ", ".join(f"{reason} {n}" for reason, n in failures.most_common()), flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"domain": args.domain, "pair": [args.upstream, args.downstream], "episodes": args.episodes,

@@ -226,9 +226,7 @@ class Adapter(ABC):
                  budget: int, context: Context | None = None) -> ZooEntry | None:
         """The cached adaptation :meth:`adapt` returns without training: converged, or failed within ``budget``."""
         entry = self.cached(library, upstream, downstream, upstream_variant, context)
-        if entry is None:
-            return None
-        return entry if entry.manifest["converged"] or entry.manifest["budget"] >= budget else None
+        return entry if entry is not None and final(entry, budget) else None
 
     def _pair_quality(self, ctx: AdaptContext, library: Library, upstream: str, downstream: str, variant: str | None,
                       episodes: int | None, seed: int) -> dict:
@@ -250,6 +248,11 @@ class Adapter(ABC):
             return {"predicted": predicted, "verdict": pair.verdict}
         measured = measure_pair(library, (upstream, up_variant), (downstream, down_variant), episodes, seed + 777, start)
         return {"predicted": predicted, "verdict": pair.verdict, "measured": measured}
+
+
+def final(entry: ZooEntry, budget: int | None) -> bool:
+    """An adaptation that is done: converged, or failed within ``budget`` (None: any budget); else a larger budget resumes it."""
+    return entry.manifest["converged"] or budget is None or budget <= entry.manifest["budget"]
 
 
 def measure_pair(library: Library, upstream: tuple[str, str | None], downstream: tuple[str, str | None], episodes: int,

@@ -9,20 +9,20 @@ samples the retrained option needed to converge independently (its manifest),
 scaled down for warm starts.
 
 A method that retrains the upstream is run in the plan's context: the upstream
-learns from where the option before it really ends. An adaptation of the same
-pair made without that context is still reused when it is all the zoo has, and
-the reason says so; one made in context wins over it.
+learns from where the option before it really ends. A converged adaptation of
+the same pair made without that context is still reused while the upstream is
+not already adapted, and the reason says so; one made in context wins over it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from retread.adaptation.adapters import ADAPTERS, Adaptation, Adapter, Context, context_label, get_adapter
-from retread.skills.zoo import ZooEntry
+from retread.adaptation.adapters import ADAPTERS, Adaptation, Adapter, Context, context_label, final, get_adapter
 from retread.adaptation.library import Library
 from retread.composability.oracle import PairPrediction
 from retread.errors import choose
+from retread.skills.zoo import ZooEntry
 
 METHODS = ("none", "auto", *ADAPTERS)
 # A warm-started policy starts close to the answer; until the zoo has measured it, assume it needs this share.
@@ -49,11 +49,6 @@ def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction) -> 
 def chain_of(adapter: Adapter, upstream_variant: str | None, context: Context | None):
     """What ``adapter`` chains from in the plan: an adapted upstream (downstream methods) or the context (result methods)."""
     return (None, context) if adapter.retrains == "upstream" else (upstream_variant, None)
-
-
-def final(entry: ZooEntry, budget: int | None) -> bool:
-    """Converged, or failed within ``budget`` (None: any budget); otherwise a larger budget resumes it."""
-    return entry.manifest["converged"] or budget is None or budget <= entry.manifest["budget"]
 
 
 def cached_in_plan(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None,

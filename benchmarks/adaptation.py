@@ -44,8 +44,10 @@ def adapted_rows(library: Library) -> list[dict]:
         if "after" not in m:
             continue  # interrupted before it was measured
         upstream, downstream = m["pair"]
+        context = m.get("context")  # [option, variant] run before the upstream, for in-context result methods
+        after = f"{context[1] or context[0]}→" if context else ""
         rows.append({
-            "pair": f"{m.get('upstream_variant') or upstream}→{downstream}", "method": m["method"],
+            "pair": f"{after}{m.get('upstream_variant') or upstream}→{downstream}", "method": m["method"],
             "retrained": m["option"], "samples": m["steps"], "converged": m["converged"], "budget": m["budget"],
             "before": m["before"]["measured"], "after": m["after"]["measured"],
             "predicted_after": m["after"]["predicted"],

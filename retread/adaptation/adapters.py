@@ -8,6 +8,7 @@
 - ``rm-median``       (paper abstract) ... at the medoid of O_j
 - ``rm-density``      (paper) ... at the O_j sample with the most neighbours
 - ``rm-support``      (ours)  new o_i trained to end anywhere o_j's competence model predicts success
+- ``rm-support-finetune`` (ours) the same, warm-started from o_i's own policy
 
 The adapted option is stored in the zoo like an independent one, with a
 manifest naming method, pair, budget, samples and parent hashes; asking again
@@ -235,19 +236,20 @@ class Adapter(ABC):
                                                           self.retrained(upstream, downstream) if variant else None, variant)
         up_record, down_record = library.record(upstream, up_variant), library.record(downstream, down_variant)
         pair = ctx.oracle.pair(up_record, down_record)
-        predicted = pair.predicted_success
+        quality = {"predicted": pair.predicted_success, "verdict": pair.verdict}
         if ctx.context is not None:  # the pair as the plan runs it: the upstream starts from the context's ends
             prefix = ctx.oracle.sequence([ctx.context, up_record, down_record]).prefix_success
-            predicted = prefix[-1] / max(prefix[0], 1e-9)
+            quality["predicted"] = prefix[-1] / max(prefix[0], 1e-9)
+        if episodes is None:
+            return quality
+        if ctx.context is not None:
             start = ctx.upstream_start
         elif up_variant and ctx.upstream_variant == up_variant:
             start = StatePool(up_record.origin.states)  # an adapted upstream starts where it was trained to
         else:
             start = None
-        if episodes is None:
-            return {"predicted": predicted, "verdict": pair.verdict}
         measured = measure_pair(library, (upstream, up_variant), (downstream, down_variant), episodes, seed + 777, start)
-        return {"predicted": predicted, "verdict": pair.verdict, "measured": measured}
+        return quality | {"measured": measured}
 
 
 def final(entry: ZooEntry, budget: int | None) -> bool:

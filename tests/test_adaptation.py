@@ -146,6 +146,34 @@ def test_an_adaptation_made_without_the_context_is_used_only_when_converged_and_
     assert cached_in_plan(library, density, pairs[1], "carry__origin__lift-carry", context, TINY_BUDGET) == (None, True)
 
 
+def _set_measured_after(entry, rate):
+    path = entry.path / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["after"]["measured"]["rate"] = rate
+    path.write_text(json.dumps(manifest | {"converged": True}))
+
+
+@needs_zoo
+def test_a_result_repair_is_finished_by_a_downstream_adaptation_chained_from_it_when_measured_better(library, tiny):
+    from retread.planning.predict import predict
+
+    pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream == "carry"]
+    pairs[0].verdict = "not composable"
+    carry = get_adapter("rm-support-finetune").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    _set_measured_after(carry.entry, 0.4)
+    place = get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, upstream_variant=carry.variant,
+                                        measure_episodes=2, log=lambda _: None)
+    assert place.variant == "place__origin__carry__rm-support-finetune__carry-place-place"
+    quiet = dict(train=False, log=lambda _: None)
+    _set_measured_after(place.entry, 0.3)  # worse than the upstream's repair alone: not used
+    assert repair(library, pairs, "rm-support-finetune", TINY_BUDGET, **quiet).variants == {"carry": carry.variant}
+    _set_measured_after(place.entry, 0.9)
+    fixed = repair(library, pairs, "rm-support-finetune", TINY_BUDGET, **quiet)
+    assert fixed.variants == {"carry": carry.variant, "place": place.variant}
+    assert "then origin from the adapted carry" in fixed.reasons[-1] and "90%" in fixed.reasons[-1]
+    assert [a.variant for a in fixed.adaptations] == [carry.variant, place.variant] and fixed.adaptations[1].cached
+
+
 @needs_zoo
 def test_auto_selection_says_why(library):
     from retread.planning.predict import predict

@@ -12,6 +12,8 @@ A method that retrains the upstream is run in the plan's context: the upstream
 learns from where the option before it really ends. A converged adaptation of
 the same pair made without that context is still reused while the upstream is
 not already adapted, and the reason says so; one made in context wins over it.
+When the zoo holds a converged downstream adaptation trained from that retrained
+upstream's ends and measured better than the upstream's repair alone, it is used too.
 """
 
 from __future__ import annotations
@@ -149,7 +151,35 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
         if adaptation.converged:
             out.variants[adaptation.retrained] = adaptation.variant
             out.reasons.append(f"{pair.upstream} → {pair.downstream}: {why}")
+            if adapter.retrains == "upstream":
+                follow_up(library, pair, adaptation, out, budget, seed, measure_episodes, log)
         else:
             out.reasons.append(f"{pair.upstream} → {pair.downstream}: {adapter.name} did not converge in {budget} steps; "
                                "kept the independent option")
     return out
+
+
+def follow_up(library: Library, pair: PairPrediction, upstream_fix: Adaptation, out: Repair, budget: int, seed: int,
+              measure_episodes: int, log) -> None:
+    """Reuse a converged downstream adaptation chained from the retrained upstream, if the zoo measured it better.
+
+    A result method can leave the pair short of composable (an upstream retrained against the competence model
+    ends where the model is wrong); a downstream adaptation trained from the new upstream's ends then finishes
+    the repair. Only from the zoo: nothing is trained for it.
+    """
+    alone = upstream_fix.after["measured"]["rate"]
+    best, best_rate = None, alone
+    for adapter in ADAPTERS.values():
+        if adapter.retrains != "downstream":
+            continue
+        entry = adapter.cached(library, pair.upstream, pair.downstream, upstream_fix.variant)
+        if entry is not None and entry.manifest["converged"] and entry.manifest["after"]["measured"]["rate"] > best_rate:
+            best, best_rate = adapter, entry.manifest["after"]["measured"]["rate"]
+    if best is None:
+        return
+    adaptation = best.adapt(library, pair.upstream, pair.downstream, budget, seed=seed, upstream_variant=upstream_fix.variant,
+                            measure_episodes=measure_episodes, log=log)
+    out.adaptations.append(adaptation)
+    out.variants[adaptation.retrained] = adaptation.variant
+    out.reasons.append(f"{pair.upstream} → {pair.downstream}: then {best.name} from the adapted {pair.upstream}, already in "
+                       f"the zoo: measured pair success {best_rate:.0%} against {alone:.0%} with {upstream_fix.method} alone")

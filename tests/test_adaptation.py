@@ -154,9 +154,12 @@ def _set_measured_after(entry, rate):
 
 
 @needs_zoo
-def test_a_result_repair_is_finished_by_a_downstream_adaptation_chained_from_it_when_measured_better(library, tiny):
+def test_a_result_repair_is_finished_by_a_downstream_adaptation_chained_from_it_when_measured_better(tmp_path, tiny):
     from retread.planning.predict import predict
 
+    for option in OPTIONS:  # a zoo of its own: no other test's adaptations compete in the choice
+        shutil.copytree(SHIPPED / option, tmp_path / "zoo" / option)
+    library = Library.of(DOMAIN, zoo=tmp_path / "zoo")
     pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream == "carry"]
     pairs[0].verdict = "not composable"
     carry = get_adapter("rm-support-finetune").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
@@ -172,6 +175,8 @@ def test_a_result_repair_is_finished_by_a_downstream_adaptation_chained_from_it_
     assert fixed.variants == {"carry": carry.variant, "place": place.variant}
     assert "then origin from the adapted carry" in fixed.reasons[-1] and "90%" in fixed.reasons[-1]
     assert [a.variant for a in fixed.adaptations] == [carry.variant, place.variant] and fixed.adaptations[1].cached
+    adapter, why = choose_adapter(library, pairs[0], None)  # auto judges the carry by the pair it leads to
+    assert adapter.name == "rm-support-finetune" and "90% with origin from its ends" in why
 
 
 @needs_zoo

@@ -92,9 +92,13 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
             continue  # failed within this budget already
         if cached is not None:
             after = cached["after"]["measured"]["rate"]
-            score = (1, int(in_context), after)
             reason = (f"{adapter.name}: already adapted in the zoo, measured pair success {after:.0%} after repair"
                       + ("" if in_context else f" (made without the plan's context, {context_label(context)} before it)"))
+            chained = chained_fix(library, pair, cached["name"], after) if adapter.retrains == "upstream" else None
+            if chained is not None:  # judged with the downstream adaptation that follow_up adds after it
+                after = chained[1]
+                reason += f", {after:.0%} with {chained[0].name} from its ends"
+            score = (1, int(in_context), after)
         else:
             cost, cost_why = estimated_cost(library, adapter, pair)
             score = (0, 0, gain / cost)
@@ -159,6 +163,21 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
     return out
 
 
+def chained_fix(library: Library, pair: PairPrediction, upstream_fix: str, better_than: float) -> tuple[Adapter, float] | None:
+    """The converged downstream adaptation in the zoo chained from the retrained upstream ``upstream_fix`` with the
+    highest measured pair success above ``better_than``, and that success; None if there is none."""
+    best = None
+    for adapter in ADAPTERS.values():
+        if adapter.retrains != "downstream":
+            continue
+        entry = adapter.cached(library, pair.upstream, pair.downstream, upstream_fix)
+        if entry is not None and entry.manifest["converged"]:
+            rate = entry.manifest["after"]["measured"]["rate"]
+            if rate > (best[1] if best else better_than):
+                best = (adapter, rate)
+    return best
+
+
 def follow_up(library: Library, pair: PairPrediction, upstream_fix: Adaptation, out: Repair, budget: int, seed: int,
               measure_episodes: int, log) -> None:
     """Reuse a converged downstream adaptation chained from the retrained upstream, if the zoo measured it better.
@@ -168,18 +187,13 @@ def follow_up(library: Library, pair: PairPrediction, upstream_fix: Adaptation, 
     the repair. Only from the zoo: nothing is trained for it.
     """
     alone = upstream_fix.after["measured"]["rate"]
-    best, best_rate = None, alone
-    for adapter in ADAPTERS.values():
-        if adapter.retrains != "downstream":
-            continue
-        entry = adapter.cached(library, pair.upstream, pair.downstream, upstream_fix.variant)
-        if entry is not None and entry.manifest["converged"] and entry.manifest["after"]["measured"]["rate"] > best_rate:
-            best, best_rate = adapter, entry.manifest["after"]["measured"]["rate"]
-    if best is None:
+    chained = chained_fix(library, pair, upstream_fix.variant, alone)
+    if chained is None:
         return
-    adaptation = best.adapt(library, pair.upstream, pair.downstream, budget, seed=seed, upstream_variant=upstream_fix.variant,
-                            measure_episodes=measure_episodes, log=log)
+    adapter, rate = chained
+    adaptation = adapter.adapt(library, pair.upstream, pair.downstream, budget, seed=seed,
+                               upstream_variant=upstream_fix.variant, measure_episodes=measure_episodes, log=log)
     out.adaptations.append(adaptation)
     out.variants[adaptation.retrained] = adaptation.variant
-    out.reasons.append(f"{pair.upstream} → {pair.downstream}: then {best.name} from the adapted {pair.upstream}, already in "
-                       f"the zoo: measured pair success {best_rate:.0%} against {alone:.0%} with {upstream_fix.method} alone")
+    out.reasons.append(f"{pair.upstream} → {pair.downstream}: then {adapter.name} from the adapted {pair.upstream}, already in "
+                       f"the zoo: measured pair success {rate:.0%} against {alone:.0%} with {upstream_fix.method} alone")

@@ -22,7 +22,7 @@ import argparse
 import json
 from pathlib import Path
 
-from retread.adaptation.adapters import get_adapter
+from retread.adaptation.adapters import get_adapter, pair_label
 from retread.adaptation.library import Library
 from retread.domains import get_domain
 from retread.errors import RunInUseError
@@ -43,11 +43,8 @@ def adapted_rows(library: Library) -> list[dict]:
         m = json.loads(file.read_text())
         if "after" not in m:
             continue  # interrupted before it was measured
-        upstream, downstream = m["pair"]
-        context = m.get("context")  # [option, variant] run before the upstream, for in-context result methods
-        after = f"{context[1] or context[0]}→" if context else ""
         rows.append({
-            "pair": f"{after}{m.get('upstream_variant') or upstream}→{downstream}", "method": m["method"],
+            "pair": pair_label(library, m), "method": m["method"],
             "retrained": m["option"], "samples": m["steps"], "converged": m["converged"], "budget": m["budget"],
             "before": m["before"]["measured"], "after": m["after"]["measured"],
             "predicted_after": m["after"]["predicted"],
@@ -57,13 +54,13 @@ def adapted_rows(library: Library) -> list[dict]:
 
 def report(rows: list[dict]) -> None:
     origin_samples = {r["pair"]: r["samples"] for r in rows if r["method"] == "origin" and r["converged"]}
-    header = f"{'pair':<16} {'method':<16} {'retrains':<8} {'samples':>8} {'conv':>5} {'/origin':>7}  {'before':<34} {'after':<34}"
+    header = f"{'pair':<38} {'method':<20} {'retrains':<8} {'samples':>8} {'conv':>5} {'/origin':>7}  {'before':<34} {'after':<34}"
     print(header)
     print("-" * len(header))
     for r in sorted(rows, key=lambda r: (r["pair"], r["method"])):
         ratio = origin_samples.get(r["pair"])
         ratio_text = f"{r['samples'] / ratio:7.2f}" if ratio and r["converged"] else "      -"
-        print(f"{r['pair']:<16} {r['method']:<16} {r['retrained']:<8} {r['samples']:>8} {'yes' if r['converged'] else 'no':>5} "
+        print(f"{r['pair']:<38} {r['method']:<20} {r['retrained']:<8} {r['samples']:>8} {'yes' if r['converged'] else 'no':>5} "
               f"{ratio_text}  {_interval(r['before']):<34} {_interval(r['after']):<34}")
 
 
@@ -93,7 +90,7 @@ def main() -> None:
                 print(f"{pair} {method}: {result.samples} samples, converged={result.converged}"
                       f"{' (cached)' if result.cached else ''}", flush=True)
     rows = adapted_rows(library)
-    print(f"adapted options in {library.root / 'adapted'} (env samples; pair success measured over the upstream's own origin)")
+    print(f"adapted options in {library.root / 'adapted'} (env samples; pair success measured from where the pair starts: the upstream's own origin, or the ends of the option before it)")
     report(rows)
     figure = args.figure or ROOT / "docs" / "figures" / f"adaptation-samples-{args.domain}.png"
     figure.parent.mkdir(parents=True, exist_ok=True)

@@ -337,13 +337,24 @@ def test_training_samples_bars_from_manifests(tmp_path):
         "adapted/reach__rm-centroid__reach-grasp": {"kind": "adapted", "option": "reach", "method": "rm-centroid",
                                                     "pair": ["reach", "grasp"], "samples_to_convergence": None, "steps": 50000,
                                                     "converged": False},
+        "adapted/carry__rm-support__lift-carry-place": {"kind": "adapted", "option": "carry", "method": "rm-support",
+                                                        "pair": ["carry", "place"], "context": ["lift", None],
+                                                        "samples_to_convergence": 9000, "steps": 9000, "converged": True},
+        "adapted/place__origin__carry__rm-support__lift-carry-place-place": {
+            "kind": "adapted", "option": "place", "method": "origin", "pair": ["carry", "place"],
+            "upstream_variant": "carry__rm-support__lift-carry-place", "samples_to_convergence": 7000, "steps": 7000,
+            "converged": True},
     }.items():
         (tmp_path / "zoo" / name).mkdir(parents=True)
         (tmp_path / "zoo" / name / "manifest.json").write_text(json.dumps(manifest))
-    png = figures.training_samples_bars(SimpleNamespace(root=tmp_path / "zoo"), tmp_path / "fig10.png")
+    read = lambda option, variant: SimpleNamespace(  # noqa: E731  (the one Library method the labels need)
+        manifest=json.loads((tmp_path / "zoo" / "adapted" / variant / "manifest.json").read_text()))
+    png = figures.training_samples_bars(SimpleNamespace(root=tmp_path / "zoo", entry=read), tmp_path / "fig10.png")
     assert_written(png)
     text = png.with_suffix(".csv").read_text()
     assert "rm-centroid" in text and "50000" in text and "False" in text
+    # pairs as the plan runs them: after the option before the upstream, and chained from an adapted upstream
+    assert "lift→carry→place,rm-support" in text and "lift→carry[rm-support]→place,origin" in text
 
 
 def test_scatter_and_calibration_from_synthetic_sets(tmp_path):

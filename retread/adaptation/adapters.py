@@ -257,6 +257,17 @@ def final(entry: ZooEntry, budget: int | None) -> bool:
     return entry.manifest["converged"] or budget is None or budget <= entry.manifest["budget"]
 
 
+def pair_label(library: Library, manifest: dict) -> str:
+    """An adapted entry's pair as the plan runs it: ``carry→place``, with the option run before the upstream
+    (``lift→carry→place``) and an adapted upstream it chains from by its method (``lift→carry[rm-support-finetune]→place``)."""
+    upstream, downstream = manifest["pair"]
+    if manifest.get("upstream_variant"):
+        chained = library.entry(upstream, manifest["upstream_variant"]).manifest
+        return f"{pair_label(library, chained).rsplit('→', 1)[0]}[{chained['method']}]→{downstream}"
+    context = manifest.get("context")  # [option, variant]
+    return f"{f'{context[1] or context[0]}→' if context else ''}{upstream}→{downstream}"
+
+
 def measure_pair(library: Library, upstream: tuple[str, str | None], downstream: tuple[str, str | None], episodes: int,
                  seed: int, start=None) -> dict:
     """Run the pair ``episodes`` times from ``start`` (default: the upstream's own origin): measured pair success."""

@@ -101,6 +101,8 @@ def _manifests(root: Path) -> list[dict]:
 
 def training_samples_bars(library, path: Path) -> Path:
     """Samples to convergence per adapted pair and method (``steps`` if not converged, hatched), independent options as reference."""
+    from retread.adaptation.adapters import pair_label  # loads the learners: only when drawing this figure
+
     plt = _plt()
     png, table = _paths(path)
     root = Path(library.root)
@@ -113,9 +115,7 @@ def training_samples_bars(library, path: Path) -> Path:
     for m in _manifests(root / "adapted"):
         converged = bool(m.get("converged"))
         samples = m.get("samples_to_convergence") if converged and m.get("samples_to_convergence") else m.get("steps")
-        pair = m.get("pair") or ["?", "?"]
-        upstream = m.get("upstream_variant") or pair[0]
-        rows.append({"kind": "adapted", "pair": f"{upstream}→{pair[1]}", "method": m.get("method", "?"),
+        rows.append({"kind": "adapted", "pair": pair_label(library, m), "method": m.get("method", "?"),
                      "retrained": m.get("option"), "samples": samples, "converged": converged, "variant": m.get("name")})
     _write_csv(table, rows, ["kind", "pair", "method", "retrained", "samples", "converged", "variant"])
 

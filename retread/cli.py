@@ -19,7 +19,7 @@ zoo_app = typer.Typer(no_args_is_help=True, help="Inspect the shipped trained op
 app.add_typer(zoo_app, name="zoo")
 console = Console()
 
-DomainOpt = typer.Option(DEFAULT_DOMAIN, "--domain", "-d", help="kinematic (fast numpy) or kinova3 (robosuite/MuJoCo)")
+DomainOpt = typer.Option(DEFAULT_DOMAIN, "--domain", "-d", help="kinova3 (robosuite/MuJoCo, the robot) or kinematic (fast numpy, for tests and demos)")
 
 
 def _pct(x: float) -> str:

@@ -293,7 +293,7 @@ def test_full_plan_gives_every_contiguous_sequence(tmp_path):
     # a longer sequence with the same start can never succeed more often than its prefix
     assert by["reach-grasp-lift"]["independent"]["successes"] <= by["reach-grasp"]["independent"]["successes"]
     # calibration: predictions (shipped zoo) against the ledger's pair and prefix rows
-    assert main(["plot", "calibration", "--ledger", str(tmp_path / "full.sqlite"), "--out", str(tmp_path / "cal.png")]) == 0
+    assert main(["plot", "calibration", "--domain", "kinematic", "--ledger", str(tmp_path / "full.sqlite"), "--out", str(tmp_path / "cal.png")]) == 0
     assert_written(tmp_path / "cal.png")
     labels = [line.split(",")[0] for line in (tmp_path / "cal.csv").read_text().splitlines()[1:]]
     assert labels[:4] == ["reach-grasp", "grasp-lift", "lift-carry", "carry-place"] and labels[-1] == "reach-grasp-lift-carry-place"
@@ -385,7 +385,7 @@ def test_sets_scatter_on_the_zoo(zoo, tmp_path):
 def test_plot_cli_reads_a_ledger(zoo, tmp_path):
     path = tmp_path / "eval.sqlite"
     run(zoo, path, sets=1)
-    assert main(["plot", "success", "--ledger", str(path), "--out", str(tmp_path / "s.png")]) == 0
+    assert main(["plot", "success", "--domain", "kinematic", "--ledger", str(path), "--out", str(tmp_path / "s.png")]) == 0
     assert_written(tmp_path / "s.png")
     assert main(["plot", "sets"]) == 2
     assert main(["plot", "succes"]) == 2

@@ -12,7 +12,8 @@ from retread.composability.oracle import Oracle, PairPrediction, SequencePredict
 from retread.planning import htn
 from retread.adaptation.library import Library
 
-DEFAULT_DOMAIN = "kinematic"
+#: the robot (robosuite + MuJoCo); ``kinematic`` is the fast numpy domain for tests and quick demos
+DEFAULT_DOMAIN = "kinova3"
 
 
 @dataclass

@@ -169,14 +169,20 @@ def test_a_result_repair_is_finished_by_a_downstream_adaptation_chained_from_it_
     assert place.variant == "place__origin__carry__rm-support-finetune__carry-place-place"
     quiet = dict(train=False, log=lambda _: None)
     _set_measured_after(place.entry, 0.3)  # worse than the upstream's repair alone: not used
-    assert repair(library, pairs, "rm-support-finetune", TINY_BUDGET, **quiet).variants == {"carry": carry.variant}
+    assert repair(library, pairs, "auto", TINY_BUDGET, **quiet).variants == {"carry": carry.variant}
     _set_measured_after(place.entry, 0.9)
-    fixed = repair(library, pairs, "rm-support-finetune", TINY_BUDGET, **quiet)
+    # a method named by the caller is that method alone; auto stacks the chained one on it
+    assert repair(library, pairs, "rm-support-finetune", TINY_BUDGET, **quiet).variants == {"carry": carry.variant}
+    fixed = repair(library, pairs, "auto", TINY_BUDGET, **quiet)
     assert fixed.variants == {"carry": carry.variant, "place": place.variant}
     assert "then origin from the adapted carry" in fixed.reasons[-1] and "90%" in fixed.reasons[-1]
     assert [a.variant for a in fixed.adaptations] == [carry.variant, place.variant] and fixed.adaptations[1].cached
     adapter, why = choose_adapter(library, pairs[0], None)  # auto judges the carry by the pair it leads to
     assert adapter.name == "rm-support-finetune" and "90% with origin from its ends" in why
+    # a place trained from the ends of another carry policy than the zoo's current one is not reused
+    path = place.entry.path / "manifest.json"
+    path.write_text(json.dumps(json.loads(path.read_text()) | {"parents": {"carry": "0" * 64}}))
+    assert repair(library, pairs, "auto", TINY_BUDGET, **quiet).variants == {"carry": carry.variant}
 
 
 @needs_zoo

@@ -344,17 +344,25 @@ def test_training_samples_bars_from_manifests(tmp_path):
             "kind": "adapted", "option": "place", "method": "origin", "pair": ["carry", "place"],
             "upstream_variant": "carry__rm-support__lift-carry-place", "samples_to_convergence": 7000, "steps": 7000,
             "converged": True},
+        "adapted/carry__origin__lift-carry": {"kind": "adapted", "option": "carry", "method": "origin", "pair": ["lift", "carry"],
+                                              "samples_to_convergence": 5000, "steps": 5000, "converged": True},
+        "adapted/place__origin__carry__origin__lift-carry-place": {
+            "kind": "adapted", "option": "place", "method": "origin", "pair": ["carry", "place"],
+            "upstream_variant": "carry__origin__lift-carry", "samples_to_convergence": 6000, "steps": 6000, "converged": True},
     }.items():
         (tmp_path / "zoo" / name).mkdir(parents=True)
         (tmp_path / "zoo" / name / "manifest.json").write_text(json.dumps(manifest))
-    read = lambda option, variant: SimpleNamespace(  # noqa: E731  (the one Library method the labels need)
-        manifest=json.loads((tmp_path / "zoo" / "adapted" / variant / "manifest.json").read_text()))
-    png = figures.training_samples_bars(SimpleNamespace(root=tmp_path / "zoo", entry=read), tmp_path / "fig10.png")
+    adapted = tmp_path / "zoo" / "adapted"
+    library = SimpleNamespace(  # the Library methods the labels need
+        root=tmp_path / "zoo", has=lambda option, variant: (adapted / variant / "manifest.json").exists(),
+        entry=lambda option, variant: SimpleNamespace(manifest=json.loads((adapted / variant / "manifest.json").read_text())))
+    png = figures.training_samples_bars(library, tmp_path / "fig10.png")
     assert_written(png)
     text = png.with_suffix(".csv").read_text()
     assert "rm-centroid" in text and "50000" in text and "False" in text
     # pairs as the plan runs them: after the option before the upstream, and chained from an adapted upstream
     assert "lift→carry→place,rm-support" in text and "lift→carry[rm-support]→place,origin" in text
+    assert "lift→carry[origin]→place,origin" in text  # chained from a downstream repair: no option is dropped
 
 
 def test_scatter_and_calibration_from_synthetic_sets(tmp_path):

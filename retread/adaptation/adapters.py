@@ -259,13 +259,18 @@ def final(entry: ZooEntry, budget: int | None) -> bool:
 
 def pair_label(library: Library, manifest: dict) -> str:
     """An adapted entry's pair as the plan runs it: ``carry→place``, with the option run before the upstream
-    (``lift→carry→place``) and an adapted upstream it chains from by its method (``lift→carry[rm-support-finetune]→place``)."""
-    upstream, downstream = manifest["pair"]
-    if manifest.get("upstream_variant"):
-        chained = library.entry(upstream, manifest["upstream_variant"]).manifest
-        return f"{pair_label(library, chained).rsplit('→', 1)[0]}[{chained['method']}]→{downstream}"
-    context = manifest.get("context")  # [option, variant]
-    return f"{f'{context[1] or context[0]}→' if context else ''}{upstream}→{downstream}"
+    (``lift→carry→place``) and an adapted upstream it chains from, marked by its method
+    (``lift→carry[rm-support-finetune]→place``, ``lift→carry[origin]→place``)."""
+    upstream, downstream = manifest.get("pair") or ("?", "?")
+    chained_from = manifest.get("upstream_variant")
+    if chained_from and library.has(upstream, chained_from):
+        chained = library.entry(upstream, chained_from).manifest
+        label = pair_label(library, chained)
+        if chained["option"] == chained["pair"][0]:  # a result method: drop the pair's downstream, which is this one's
+            label = label.rsplit("→", 1)[0]
+        return f"{label}[{chained['method']}]→{downstream}"
+    context = manifest.get("context")
+    return f"{f'{context_label(context)}→' if context else ''}{chained_from or upstream}→{downstream}"
 
 
 def measure_pair(library: Library, upstream: tuple[str, str | None], downstream: tuple[str, str | None], episodes: int,

@@ -80,7 +80,9 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
     highest measured pair success wins. One that used its budget without converging is tried
     again only with a larger ``budget`` (it resumes). Otherwise: the oracle's predicted gain
     per estimated sample. ``None`` when every adapter has failed within ``budget``. With a
-    ``context``, an adaptation made in it beats one made without."""
+    ``context``, an adaptation made in it beats one made without. A cached result method is
+    judged by the pair it makes with the best downstream adaptation chained from it
+    (:func:`follow_up` adds that one)."""
     up, down = library.record(pair.upstream, upstream_variant), library.record(pair.downstream)
     target = up.own_success() * down.own_success()
     gain = max(0.0, target - pair.predicted_success)
@@ -155,7 +157,7 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
         if adaptation.converged:
             out.variants[adaptation.retrained] = adaptation.variant
             out.reasons.append(f"{pair.upstream} → {pair.downstream}: {why}")
-            if adapter.retrains == "upstream":
+            if method == "auto" and adapter.retrains == "upstream":
                 follow_up(library, pair, adaptation, out, budget, seed, measure_episodes, log)
         else:
             out.reasons.append(f"{pair.upstream} → {pair.downstream}: {adapter.name} did not converge in {budget} steps; "
@@ -163,14 +165,17 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
     return out
 
 
-def chained_fix(library: Library, pair: PairPrediction, upstream_fix: str, better_than: float) -> tuple[Adapter, float] | None:
-    """The converged downstream adaptation in the zoo chained from the retrained upstream ``upstream_fix`` with the
-    highest measured pair success above ``better_than``, and that success; None if there is none."""
+def chained_fix(library: Library, pair: PairPrediction, upstream_variant: str, better_than: float) -> tuple[Adapter, float] | None:
+    """The converged downstream adaptation in the zoo chained from the retrained upstream ``upstream_variant`` with the
+    highest measured pair success above ``better_than``, and that success; None if there is none.
+
+    Only one made from that upstream's current policy counts (:meth:`Adapter.cached` checks the parents' hashes):
+    once the upstream is retrained, the downstream trained from its old ends is not reused."""
     best = None
     for adapter in ADAPTERS.values():
         if adapter.retrains != "downstream":
             continue
-        entry = adapter.cached(library, pair.upstream, pair.downstream, upstream_fix)
+        entry = adapter.cached(library, pair.upstream, pair.downstream, upstream_variant)
         if entry is not None and entry.manifest["converged"]:
             rate = entry.manifest["after"]["measured"]["rate"]
             if rate > (best[1] if best else better_than):
@@ -180,13 +185,17 @@ def chained_fix(library: Library, pair: PairPrediction, upstream_fix: str, bette
 
 def follow_up(library: Library, pair: PairPrediction, upstream_fix: Adaptation, out: Repair, budget: int, seed: int,
               measure_episodes: int, log) -> None:
-    """Reuse a converged downstream adaptation chained from the retrained upstream, if the zoo measured it better.
+    """``auto`` only: reuse a converged downstream adaptation chained from the retrained upstream, if the zoo
+    measured it better. (A method named by the caller is that method alone.)
 
     A result method can leave the pair short of composable (an upstream retrained against the competence model
     ends where the model is wrong); a downstream adaptation trained from the new upstream's ends then finishes
     the repair. Only from the zoo: nothing is trained for it.
     """
-    alone = upstream_fix.after["measured"]["rate"]
+    measured = upstream_fix.after.get("measured") or {}
+    if not measured.get("n"):
+        return  # the upstream's repair was not measured: nothing to compare the chained pair with
+    alone = measured["rate"]
     chained = chained_fix(library, pair, upstream_fix.variant, alone)
     if chained is None:
         return

@@ -101,7 +101,7 @@ def _manifests(root: Path) -> list[dict]:
 
 def training_samples_bars(library, path: Path) -> Path:
     """Samples to convergence per adapted pair and method (``steps`` if not converged, hatched), independent options as reference."""
-    from retread.adaptation.adapters import pair_label  # loads the learners: only when drawing this figure
+    from retread.adaptation.adapters import pair_label  # the adaptation layer (scipy, sklearn): only for this figure
 
     plt = _plt()
     png, table = _paths(path)

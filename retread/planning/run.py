@@ -84,7 +84,7 @@ def plan_and_execute(
     task: str = "pick_place",
     domain: str = DEFAULT_DOMAIN,
     *,
-    method: str = "none",
+    method: str = "auto",
     episodes: int = 20,
     seed: int = 0,
     estimator: str = "competence",

@@ -258,7 +258,8 @@ def plot_cmd(
     task: str = typer.Option("pick_place", help="the task whose default ledger to read"),
     ledger: Optional[Path] = typer.Option(None, help="evaluation ledger (success, calibration); default runs/<domain>/<task>-eval.sqlite"),
     pair: Optional[tuple[str, str]] = typer.Option(None, "--pair", help="sets: UPSTREAM DOWNSTREAM, e.g. --pair reach grasp"),
-    variant: Optional[str] = typer.Option(None, help="sets: an adapted zoo entry of either option to draw as well"),
+    variant: Optional[str] = typer.Option(None, help="sets: an adapted zoo entry of either option to draw as well; "
+                                                     "calibration: the evaluated variant (default independent), e.g. auto"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="PNG to write (the numbers go to a CSV beside it); default runs/<domain>/figures/"),
 ):
     """Write one of the paper's figures as PNG + CSV, from the ledger or the zoo."""
@@ -285,11 +286,17 @@ def plot_cmd(
     else:
         from retread.planning.predict import predict
 
-        report = load_report(ledger, variants=[INDEPENDENT])
+        evaluated = variant or INDEPENDENT
+        report = load_report(ledger, variants=[evaluated])
         if not any(r["n_episodes"] for r in report.rows()):
-            raise RetreadError(f"{ledger} has no complete set of the independent variant; run `retread evaluate {report.task} --domain {report.domain}`")
-        prediction = predict(report.task, report.domain)
-        path = figures.calibration(figures.calibration_points(prediction, report), out or figures_dir / f"{report.task}-calibration.png")
+            raise RetreadError(f"{ledger} has no complete set of the {evaluated} variant; run "
+                               f"`retread evaluate {report.task} --domain {report.domain} --variants {evaluated}`")
+        # the prediction of what was evaluated: the adapted entries the ledger recorded for the variant
+        adapted = {option: m["variant"] for option, m in report.models.get(evaluated, {}).items() if m["variant"]}
+        prediction = predict(report.task, report.domain, variants=adapted or None)
+        suffix = "" if evaluated == INDEPENDENT else f"-{evaluated}"
+        path = figures.calibration(figures.calibration_points(prediction, report, evaluated),
+                                   out or figures_dir / f"{report.task}-calibration{suffix}.png")
     console.print(f"wrote {path} and {path.with_suffix('.csv')}")
 
 

@@ -28,6 +28,7 @@ from retread.planning.evaluation import (
     load_report,
     prefix_success,
 )
+from retread.planning.predict import predict
 from tiny import tiny_config
 
 DOMAIN = "kinematic"
@@ -442,3 +443,9 @@ def test_auto_variant_runs_the_shipped_repairs_and_names_missing_ones(tmp_path):
     shutil.copytree(SHIPPED / "adapted" / name, zoo / "adapted" / name)
     report = evaluate(ledger=tmp_path / "b.sqlite", **kw)
     assert report.models["auto"]["grasp"]["variant"] == name
+    # the calibration of what was evaluated: predicted with the adapted entries the ledger recorded for auto
+    assert main(["plot", "calibration", "--domain", "kinematic", "--variant", "auto", "--ledger", str(tmp_path / "b.sqlite"),
+                 "--out", str(tmp_path / "cal-auto.png")]) == 0
+    repaired = predict("pick_place", "kinematic", variants={"grasp": name}).pairs[0].predicted_success
+    row = (tmp_path / "cal-auto.csv").read_text().splitlines()[1].split(",")
+    assert row[0] == "reach-grasp" and float(row[1]) == pytest.approx(repaired)

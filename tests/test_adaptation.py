@@ -119,9 +119,12 @@ def test_repair_runs_result_methods_in_the_plans_context(library, tiny):
     assert again.missing and again.missing[0].endswith("--after lift")
 
 
-def _pretend_converged(entry):
+def _pretend_converged(entry, measured_after: float | None = None):
+    """Mark a tiny run converged in its manifest, optionally with the measured pair success after it."""
     path = entry.path / "manifest.json"
     manifest = json.loads(path.read_text())
+    if measured_after is not None:
+        manifest["after"]["measured"]["rate"] = measured_after
     path.write_text(json.dumps(manifest | {"converged": True}))
 
 
@@ -146,13 +149,6 @@ def test_an_adaptation_made_without_the_context_is_used_only_when_converged_and_
     assert cached_in_plan(library, density, pairs[1], "carry__origin__lift-carry", context, TINY_BUDGET) == (None, True)
 
 
-def _set_measured_after(entry, rate):
-    path = entry.path / "manifest.json"
-    manifest = json.loads(path.read_text())
-    manifest["after"]["measured"]["rate"] = rate
-    path.write_text(json.dumps(manifest | {"converged": True}))
-
-
 @needs_zoo
 def test_a_result_repair_is_finished_by_a_downstream_adaptation_chained_from_it_when_measured_better(tmp_path, tiny):
     from retread.planning.predict import predict
@@ -163,14 +159,14 @@ def test_a_result_repair_is_finished_by_a_downstream_adaptation_chained_from_it_
     pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream == "carry"]
     pairs[0].verdict = "not composable"
     carry = get_adapter("rm-support-finetune").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
-    _set_measured_after(carry.entry, 0.4)
+    _pretend_converged(carry.entry, measured_after=0.4)
     place = get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, upstream_variant=carry.variant,
                                         measure_episodes=2, log=lambda _: None)
     assert place.variant == "place__origin__carry__rm-support-finetune__carry-place-place"
     quiet = dict(train=False, log=lambda _: None)
-    _set_measured_after(place.entry, 0.3)  # worse than the upstream's repair alone: not used
+    _pretend_converged(place.entry, measured_after=0.3)  # worse than the upstream's repair alone: not used
     assert repair(library, pairs, "auto", TINY_BUDGET, **quiet).variants == {"carry": carry.variant}
-    _set_measured_after(place.entry, 0.9)
+    _pretend_converged(place.entry, measured_after=0.9)
     # a method named by the caller is that method alone; auto stacks the chained one on it
     assert repair(library, pairs, "rm-support-finetune", TINY_BUDGET, **quiet).variants == {"carry": carry.variant}
     fixed = repair(library, pairs, "auto", TINY_BUDGET, **quiet)

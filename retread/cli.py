@@ -164,8 +164,9 @@ def adapt_cmd(
     budget: int = typer.Option(50_000, help="env steps the retraining may use"),
     seed: int = typer.Option(0),
     upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from (origin methods)"),
-    after: Optional[str] = typer.Option(None, help="the option (or adapted entry) run before UPSTREAM in the plan: "
-                                                   "result methods retrain UPSTREAM from where it really ends"),
+    after: Optional[str] = typer.Option(None, help="the options (or adapted entries) run before UPSTREAM in the plan, "
+                                                   "comma-separated, e.g. reach,grasp,lift: the adapter trains from where "
+                                                   "the plan really leaves them"),
     measure_episodes: int = typer.Option(200, help="episodes to measure pair success before and after"),
 ):
     """Adapt the pair UPSTREAM -> DOWNSTREAM with METHOD (cached in the zoo)."""

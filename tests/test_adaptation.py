@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import retread.adaptation.adapters as adapters_module
-from retread.adaptation.adapters import ADAPTERS, get_adapter
+from retread.adaptation.adapters import ADAPTERS, get_adapter, pair_label, parse_context
 from retread.adaptation.goals import centroid_goal, density_goal, median_goal
 from retread.adaptation.library import Library
-from retread.adaptation.selection import cached_in_plan, choose_adapter, repair
+from retread.adaptation.selection import cached_in_plan, choose_adapter, plan_context, repair
 from retread.composability.distance import pose_distance
 from retread.domains import get_domain
 from retread.errors import RetreadError
@@ -88,18 +88,61 @@ def test_unconverged_adaptation_is_never_used(library, tiny):
 def test_result_method_in_context_trains_the_upstream_from_where_the_option_before_it_ends(library, tiny):
     from scipy.spatial import cKDTree
 
-    adapted = get_adapter("rm-centroid").adapt(library, "carry", "place", TINY_BUDGET, context=("lift", None),
+    adapted = get_adapter("rm-centroid").adapt(library, "carry", "place", TINY_BUDGET, context=(("lift", None),),
                                                measure_episodes=2, log=lambda _: None)
-    assert adapted.variant == "carry__rm-centroid__lift-carry-place" and adapted.context == ("lift", None)
+    assert adapted.variant == "carry__rm-centroid__lift-carry-place" and adapted.context == (("lift", None),)
     manifest = adapted.entry.manifest
-    assert manifest["context"] == ["lift", None] and "--after lift" in manifest["command"]
+    assert manifest["context"] == [["lift", None]] and "--after lift" in manifest["command"]
     assert manifest["parents"]["lift"] == library.entry("lift").manifest["files"]["model.zip"]
     lift_ends = library.record("lift").successful_ends().states
     starts = library.record("carry", adapted.variant).origin.states
     assert np.all(cKDTree(lift_ends).query(starts)[0] < 1e-9)  # every carry episode started at a real lift end
-    again = get_adapter("rm-centroid").adapt(library, "carry", "place", TINY_BUDGET, context=("lift", None),
+    again = get_adapter("rm-centroid").adapt(library, "carry", "place", TINY_BUDGET, context=(("lift", None),),
                                              measure_episodes=2, log=lambda _: None)
     assert again.cached and again.variant == adapted.variant
+
+
+@needs_zoo
+def test_a_longer_context_is_rolled_out_and_a_downstream_method_trains_from_where_the_upstream_ends_after_it(library, tiny):
+    from scipy.spatial import cKDTree
+
+    context = parse_context(library, "grasp, lift")
+    assert context == (("grasp", None), ("lift", None))
+    adapted = get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, context=context, measure_episodes=2,
+                                          log=lambda _: None)
+    assert adapted.variant == "place__origin__grasp-lift-carry-place"
+    manifest = adapted.entry.manifest
+    assert manifest["context"] == [["grasp", None], ["lift", None]] and "--after grasp,lift" in manifest["command"]
+    assert {"grasp", "lift", "carry", "place"} <= set(manifest["parents"])
+    assert pair_label(library, manifest) == "grasp→lift→carry→place"
+    with np.load(f"runs/{DOMAIN}/{adapted.variant}-seed0/start_pools.npz") as pools:
+        carry_ends = pools["upstream_ends"]
+    starts = library.record("place", adapted.variant).origin.states
+    assert np.all(cKDTree(carry_ends).query(starts)[0] < 1e-9)  # every place episode started where carry really ended
+    again = get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, context=context, measure_episodes=2,
+                                        log=lambda _: None)
+    assert again.cached and again.variant == adapted.variant
+
+
+@needs_zoo
+def test_the_plan_context_is_every_option_before_the_upstream_and_a_tail_made_adaptation_counts(library, tiny):
+    from retread.planning.predict import predict
+
+    pairs = predict("pick_place", DOMAIN).pairs
+    assert plan_context(pairs, 0, {}) is None
+    assert plan_context(pairs, 3, {"grasp": "grasp__x"}) == (("reach", None), ("grasp", "grasp__x"), ("lift", None))
+    for p in pairs:
+        p.verdict = "not composable" if p.upstream == "carry" else "composable"
+    planned = repair(library, pairs, "rm-centroid", 50_000, train=False, log=lambda _: None)
+    assert planned.missing[0].endswith("--after reach,grasp,lift")
+    in_lift_context = get_adapter("rm-centroid").adapt(library, "carry", "place", TINY_BUDGET, context=(("lift", None),),
+                                                       measure_episodes=2, log=lambda _: None)
+    _pretend_converged(in_lift_context.entry)
+    full = plan_context(pairs, 3, {})
+    entry, made_in = cached_in_plan(library, get_adapter("rm-centroid"), pairs[3], None, full, TINY_BUDGET)
+    assert (entry.path, made_in) == (in_lift_context.entry.path, (("lift", None),))
+    fixed = repair(library, pairs, "rm-centroid", TINY_BUDGET, train=False, log=lambda _: None)
+    assert fixed.variants == {"carry": in_lift_context.variant} and not fixed.missing
 
 
 @needs_zoo
@@ -138,15 +181,15 @@ def test_an_adaptation_made_without_the_context_is_used_only_when_converged_and_
     without = get_adapter("rm-density").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
     _pretend_converged(without.entry)
     # the upstream of carry -> place is not adapted: the converged entry made without the context is chosen, and auto says so
-    adapter, why = choose_adapter(library, pairs[1], None, context=("lift", None))
+    adapter, why = choose_adapter(library, pairs[1], None, context=(("lift", None),))
     assert "without the plan's context" in why or adapter.name != "rm-density"
     only_carry = repair(library, pairs[1:], "rm-density", TINY_BUDGET, train=False, log=lambda _: None)
     assert only_carry.variants == {"carry": "carry__rm-density__carry-place"}
     # once lift -> carry was repaired by a new carry trained from lift's ends, reusing it would undo that: train in context
-    density, context = get_adapter("rm-density"), ("lift", None)
-    entry, in_context = cached_in_plan(library, density, pairs[1], None, context, TINY_BUDGET)
-    assert (entry.path, in_context) == (without.entry.path, False)
-    assert cached_in_plan(library, density, pairs[1], "carry__origin__lift-carry", context, TINY_BUDGET) == (None, True)
+    density, context = get_adapter("rm-density"), (("lift", None),)
+    entry, made_in = cached_in_plan(library, density, pairs[1], None, context, TINY_BUDGET)
+    assert (entry.path, made_in) == (without.entry.path, None)
+    assert cached_in_plan(library, density, pairs[1], "carry__origin__lift-carry", context, TINY_BUDGET) == (None, context)
 
 
 @needs_zoo
@@ -175,6 +218,13 @@ def test_a_result_repair_is_finished_by_a_downstream_adaptation_chained_from_it_
     assert [a.variant for a in fixed.adaptations] == [carry.variant, place.variant] and fixed.adaptations[1].cached
     adapter, why = choose_adapter(library, pairs[0], None)  # auto judges the carry by the pair it leads to
     assert adapter.name == "rm-support-finetune" and "90% with origin from its ends" in why
+    # one trained where the plan really leaves carry (after lift) wins, even measured lower, if better than carry alone
+    in_context = get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, upstream_variant=carry.variant,
+                                             context=(("lift", None),), measure_episodes=2, log=lambda _: None)
+    _pretend_converged(in_context.entry, measured_after=0.5)
+    lift_carry = next(p for p in predict("pick_place", DOMAIN).pairs if p.upstream == "lift")
+    lift_carry.verdict = "composable"
+    assert repair(library, [lift_carry, *pairs], "auto", TINY_BUDGET, **quiet).variants["place"] == in_context.variant
     # a place trained from the ends of another carry policy than the zoo's current one is not reused
     path = place.entry.path / "manifest.json"
     path.write_text(json.dumps(json.loads(path.read_text()) | {"parents": {"carry": "0" * 64}}))
@@ -220,12 +270,12 @@ def test_bad_input(library, tiny):
         get_adapter("origin").adapt(library, "reach", "carry", TINY_BUDGET, log=lambda _: None)
     with pytest.raises(RetreadError, match="cannot converge"):
         get_adapter("origin").adapt(library, "reach", "grasp", 50, log=lambda _: None)
-    with pytest.raises(RetreadError, match="--after does not apply"):
-        get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, context=("lift", None), log=lambda _: None)
-    with pytest.raises(RetreadError, match="pass the option before it with --after"):
+    with pytest.raises(RetreadError, match="pass the options before it with --after"):
         get_adapter("rm-support").adapt(library, "carry", "place", TINY_BUDGET, upstream_variant="carry__x", log=lambda _: None)
     with pytest.raises(RetreadError, match="not adjacent"):
-        get_adapter("rm-support").adapt(library, "carry", "place", TINY_BUDGET, context=("reach", None), log=lambda _: None)
+        get_adapter("rm-support").adapt(library, "carry", "place", TINY_BUDGET, context=(("reach", None),), log=lambda _: None)
+    with pytest.raises(RetreadError, match="no adapted option"):
+        parse_context(library, "grasp,lift__no-such-entry")
 
 
 # --- goal selection (paper section V.B) ---------------------------------------------------------------

@@ -14,18 +14,24 @@ The adapted option is stored in the zoo like an independent one, with a
 manifest naming method, pair, budget, samples and parent hashes; asking again
 for the same adaptation returns the cached one.
 
-Sequence context: a result method given the option that runs before the
-upstream in the plan (``context``) retrains the upstream from where that option
-really ends, not from the upstream's own origin set, and measures the pair from
-there. In a chain the upstream starts from those states, and options trained
-from their own origin can end differently there (Kinova3: lift hands carry a
-tilted cup; carry keeps the tilt; place tips it).
+Sequence context: given the options that run before the upstream in the plan
+(``context``), an adapter trains from where the plan really leaves them, not
+from the upstream's own origin set, and measures the pair from there. A result
+method retrains the upstream from the context's real ends; a downstream method
+trains from where the upstream really ends when it starts there. In a chain the
+upstream starts from those states, and options trained from their own origin
+can end differently there (Kinova3: lift hands carry a tilted cup; carry keeps
+the tilt; place tips it). A one-option context uses that option's recorded
+result set; a longer one (or a downstream method's) is rolled out from the first
+option's origin, and the states are kept with the run so that it resumes on them.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
@@ -35,10 +41,10 @@ from retread.adaptation.tasks import GoalPoseTask, SupportTask
 from retread.composability.oracle import Oracle
 from retread.composability.sets import OptionRecord
 from retread.domains.base import Mixture, OwnOrigin, StatePool
-from retread.domains.chain import measure_chain
+from retread.domains.chain import chain_end_states, measure_chain
 from retread.domains.training import default_run_dir, option_config, option_job
 from retread.errors import RetreadError, choose
-from retread.skills.io import exclusive_dir, write_json_atomic
+from retread.skills.io import exclusive_dir, write_json_atomic, write_npz_atomic
 from retread.skills.training import TrainingJob, TrainResult, train
 from retread.skills.zoo import ZooEntry, publish, read_entry
 from retread.stats import rate_with_interval
@@ -60,7 +66,7 @@ class Adaptation:
     cached: bool = False
     note: str = ""
     upstream_variant: str | None = None  # the adapted upstream this pair chains from, if any
-    context: "Context | None" = None  # (option, variant) run before the upstream, for the result methods
+    context: "Context | None" = None  # the options run before the upstream, as (option, variant)
 
     def pair_options(self) -> tuple[tuple[str, str | None], tuple[str, str | None]]:
         """The repaired pair as (option, zoo variant) for upstream and downstream, as :func:`measure_pair` takes it."""
@@ -78,22 +84,52 @@ def pair_options(upstream: str, downstream: str, upstream_variant: str | None = 
     return (upstream, up_variant), (downstream, down_variant)
 
 
-# The option that runs before the upstream in the plan, and its adapted variant (None: the zoo's own).
-Context = tuple[str, "str | None"]
+# The options that run before the upstream in the plan, first to last, each with its adapted variant (None: the zoo's own).
+Context = tuple[tuple[str, "str | None"], ...]
+# Chain rollouts that give a context's states: enough distinct starts to train from, ~10 min on Kinova3.
+CONTEXT_ROLLOUTS = 300
+
+
+def context_names(context: Context) -> list[str]:
+    return [variant or option for option, variant in context]
 
 
 def context_label(context: Context) -> str:
-    return context[1] or context[0]
+    """In zoo names: ``lift``, ``reach-grasp-lift``."""
+    return "-".join(context_names(context))
 
 
-def parse_context(library: Library, name: str) -> Context:
-    """``lift`` -> ("lift", None); an adapted entry such as ``lift__origin__grasp-lift`` -> ("lift", that entry)."""
-    option = name.split("__", 1)[0]
-    variant = None if name == option else name
-    entry = library.entry(option, variant)  # an unknown option or entry: the error names the fix
-    if entry.option != option:
-        raise RetreadError(f"--after {name}: that entry is an adaptation of {entry.option}, not of {option}")
-    return option, variant
+def as_context(value) -> Context | None:
+    """A manifest's context as a :data:`Context`; entries made before longer contexts store one ``[option, variant]``."""
+    if not value:
+        return None
+    return tuple((option, variant) for option, variant in ([value] if isinstance(value[0], str) else value))
+
+
+def parse_context(library: Library, names: str) -> Context:
+    """``lift`` -> (("lift", None),); ``reach,grasp,lift__origin__grasp-lift`` -> the three, the last an adapted entry."""
+    context = []
+    for name in (n.strip() for n in names.split(",")):
+        option = name.split("__", 1)[0]
+        variant = None if name == option else name
+        entry = library.entry(option, variant)  # an unknown option or entry: the error names the fix
+        if entry.option != option:
+            raise RetreadError(f"--after {name}: that entry is an adaptation of {entry.option}, not of {option}")
+        context.append((option, variant))
+    return tuple(context)
+
+
+def context_suffixes(context: Context | None) -> list[Context]:
+    """The context and its shorter tails, longest first: (reach, grasp, lift), (grasp, lift), (lift,)."""
+    return [context[i:] for i in range(len(context))] if context else []
+
+
+@dataclass
+class StartPools:
+    """Where the plan starts the upstream (None: its own origin) and where the upstream then really ends."""
+
+    upstream_starts: np.ndarray | None
+    upstream_ends: np.ndarray
 
 
 @dataclass
@@ -104,16 +140,46 @@ class AdaptContext:
     seed: int
     oracle: Oracle = field(repr=False, default=None)
     upstream_variant: str | None = None
-    context: OptionRecord | None = None  # the record of the option run before the upstream, if given
+    context: Context | None = None
+    pools: StartPools | None = None  # set by :meth:`Adapter.adapt` before anything is measured or trained
 
     @property
     def domain(self):
         return self.library.domain
 
+    @cached_property
+    def context_records(self) -> list[OptionRecord]:
+        return [self.library.record(*c) for c in self.context or ()]
+
     @property
     def upstream_start(self) -> StatePool | None:
-        """Where the upstream starts in the plan when a context is given: the context option's real ends."""
-        return StatePool(self.context.successful_ends().states) if self.context is not None else None
+        """Where the upstream starts in the plan when a context is given: the context's real ends."""
+        starts = self.pools.upstream_starts
+        return StatePool(starts) if starts is not None else None
+
+    @property
+    def upstream_ends(self) -> StatePool:
+        return StatePool(self.pools.upstream_ends)
+
+    def start_pools(self, run_dir: Path, retrains: str, episodes: int) -> StartPools:
+        """The run's start pools: read back if the run already made them (a resume trains on the same states),
+        else from the recorded sets where they suffice, else rolled out ``episodes`` times and saved."""
+        file = run_dir / "start_pools.npz"
+        if self.context is None:
+            return StartPools(None, self.upstream.successful_ends().states)
+        if retrains == "upstream" and len(self.context) == 1:
+            return StartPools(self.context_records[0].successful_ends().states, self.upstream.successful_ends().states)
+        if file.exists():
+            with np.load(file) as saved:
+                return StartPools(saved["upstream_starts"], saved["upstream_ends"])
+        chain = [*self.context, (self.upstream.name, self.upstream_variant)]
+        policies = [(name, self.library.option(name, variant).policy) for name, variant in chain]
+        *_, starts, ends = chain_end_states(self.domain, policies, episodes, self.seed + 555)
+        if len(starts) == 0 or (retrains == "downstream" and len(ends) == 0):
+            raise RetreadError(f"in {episodes} runs of {' → '.join(context_names(chain))} from its origin the plan never "
+                               f"got {'past' if len(starts) else 'to'} {self.upstream.name}; repair the earlier pairs first")
+        write_npz_atomic(file, upstream_starts=starts, upstream_ends=ends)
+        return StartPools(starts, ends)
 
 
 class Adapter(ABC):
@@ -133,24 +199,20 @@ class Adapter(ABC):
         chain = f"{context_label(context)}-" if context else ""
         return f"{self.retrained(upstream, downstream)}__{self.name}__{chain}{upstream_variant or upstream}-{downstream}"
 
-    def check_chain(self, upstream_variant: str | None, context: Context | None) -> None:
+    def check_chain(self, upstream_variant: str | None) -> None:
         if upstream_variant is not None and self.retrains == "upstream":
             raise RetreadError(f"{self.name} retrains the upstream option itself; it cannot start from the adapted "
-                               f"{upstream_variant!r}; pass the option before it with --after instead")
-        if context is not None and self.retrains == "downstream":
-            raise RetreadError(f"{self.name} retrains the downstream option, so --after does not apply; to chain from an "
-                               "adapted upstream pass --upstream-variant")
+                               f"{upstream_variant!r}; pass the options before it with --after instead")
 
     def adapt(self, library: Library, upstream: str, downstream: str, budget: int, *, seed: int = 0,
               upstream_variant: str | None = None, context: Context | None = None, measure_episodes: int = 200,
               log=print, progress: bool = False) -> Adaptation:
         """Adapt the pair; ``upstream_variant`` is an adapted upstream to chain from (downstream methods),
-        ``context`` the option run before the upstream in the plan (result methods)."""
+        ``context`` the options run before the upstream in the plan."""
         domain = library.domain
-        self.check_chain(upstream_variant, context)
+        self.check_chain(upstream_variant)
         ctx = AdaptContext(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
-                           Oracle(domain.oracle_embedding, pose=domain.start_pose, seed=seed), upstream_variant,
-                           library.record(*context) if context else None)
+                           Oracle(domain.oracle_embedding, pose=domain.start_pose, seed=seed), upstream_variant, context)
         check_adjacent(ctx)
         retrained = self.retrained(upstream, downstream)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)
@@ -172,6 +234,7 @@ class Adapter(ABC):
                               upstream_variant=upstream_variant, context=context)
         run_dir = default_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
+            ctx.pools = ctx.start_pools(run_dir, self.retrains, min(config.result_episodes, CONTEXT_ROLLOUTS))
             before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
             log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
             result = TrainResult.from_run(run_dir)
@@ -180,7 +243,7 @@ class Adapter(ABC):
                                progress=progress, log=log)
             entry = publish(run_dir, library.root / "adapted" / variant, {
                 "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
-                "upstream_variant": upstream_variant, "context": list(context) if context else None,
+                "upstream_variant": upstream_variant, "context": [list(c) for c in context] if context else None,
                 "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant, context),
                 "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context),
             })
@@ -199,22 +262,25 @@ class Adapter(ABC):
         """The ``retread adapt`` command that makes (or resumes) this adaptation."""
         return (f"retread adapt {upstream} {downstream} --method {self.name} --budget {budget} --seed {seed} "
                 f"--domain {library.domain.name}" + (f" --upstream-variant {upstream_variant}" if upstream_variant else "")
-                + (f" --after {context_label(context)}" if context else ""))
+                + (f" --after {','.join(context_names(context))}" if context else ""))
 
     @staticmethod
     def parents(library: Library, upstream: str, downstream: str, upstream_variant: str | None,
                 context: Context | None = None) -> dict:
-        """SHA-256 of the policies an adaptation is made from (the pair, and the context's): a cached one counts only for these."""
-        chain = [context] if context else []
-        return {option: library.entry(option, variant).manifest["files"]["model.zip"]
-                for option, variant in [*chain, (upstream, upstream_variant), (downstream, None)]}
+        """SHA-256 of the policies an adaptation is made from (the pair, and the context's): a cached one counts only for
+        these. Keyed by option; an option the context runs twice is keyed by its position too."""
+        hashes = {}
+        for position, (option, variant) in enumerate([*(context or ()), (upstream, upstream_variant), (downstream, None)]):
+            hashes[option if option not in hashes else f"{option}@{position}"] = \
+                library.entry(option, variant).manifest["files"]["model.zip"]
+        return hashes
 
     def cached(self, library: Library, upstream: str, downstream: str, upstream_variant: str | None = None,
                context: Context | None = None) -> ZooEntry | None:
         """This pair's adaptation in the zoo, if it was made from the zoo's current parents and measured."""
         variant = self.variant(upstream, downstream, upstream_variant, context)
         retrained = self.retrained(upstream, downstream)
-        needed = [(retrained, variant), (upstream, upstream_variant), *([context] if context else [])]
+        needed = [(retrained, variant), (upstream, upstream_variant), *(context or ())]
         if not all(library.has(option, v) for option, v in needed):
             return None
         entry = library.entry(retrained, variant)
@@ -238,8 +304,9 @@ class Adapter(ABC):
         pair = ctx.oracle.pair(up_record, down_record)
         quality = {"predicted": pair.predicted_success, "verdict": pair.verdict}
         if ctx.context is not None:  # the pair as the plan runs it: the upstream starts from the context's ends
-            prefix = ctx.oracle.sequence([ctx.context, up_record, down_record]).prefix_success
-            quality["predicted"] = prefix[-1] / max(prefix[0], 1e-9)
+            before = ctx.context_records
+            prefix = ctx.oracle.sequence([*before, up_record, down_record]).prefix_success
+            quality["predicted"] = prefix[-1] / max(prefix[len(before) - 1], 1e-9)
         if episodes is None:
             return quality
         if ctx.context is not None:
@@ -260,17 +327,21 @@ def final(entry: ZooEntry, budget: int | None) -> bool:
 def pair_label(library: Library, manifest: dict) -> str:
     """An adapted entry's pair as the plan runs it: ``carry→place``, with the option run before the upstream
     (``lift→carry→place``) and an adapted upstream it chains from, marked by its method
-    (``lift→carry[rm-support-finetune]→place``, ``lift→carry[origin]→place``)."""
+    (``lift→carry[rm-support-finetune]→place``, ``lift→carry[origin]→place``); the options run before it,
+    if it was made in a context (``reach→grasp→lift→carry[rm-support-finetune]→place``)."""
     upstream, downstream = manifest.get("pair") or ("?", "?")
     chained_from = manifest.get("upstream_variant")
+    context = as_context(manifest.get("context"))
+    before = "".join(f"{name}→" for name in context_names(context or ()))
+    if chained_from and library.has(upstream, chained_from) and context:
+        return f"{before}{upstream}[{library.entry(upstream, chained_from).manifest['method']}]→{downstream}"
     if chained_from and library.has(upstream, chained_from):
         chained = library.entry(upstream, chained_from).manifest
         label = pair_label(library, chained)
         if chained["option"] == chained["pair"][0]:  # a result method: drop the pair's downstream, which is this one's
             label = label.rsplit("→", 1)[0]
         return f"{label}[{chained['method']}]→{downstream}"
-    context = manifest.get("context")
-    return f"{f'{context_label(context)}→' if context else ''}{chained_from or upstream}→{downstream}"
+    return f"{before}{chained_from or upstream}→{downstream}"
 
 
 def measure_pair(library: Library, upstream: tuple[str, str | None], downstream: tuple[str, str | None], episodes: int,
@@ -284,8 +355,9 @@ def measure_pair(library: Library, upstream: tuple[str, str | None], downstream:
 
 def check_adjacent(ctx: AdaptContext) -> None:
     """A pair is adjacent when the upstream's real end states satisfy the downstream's INIT (connected);
-    so is the context and the upstream."""
-    for upstream, downstream in [(ctx.upstream, ctx.downstream), *([(ctx.context, ctx.upstream)] if ctx.context else [])]:
+    so is each option of the context and the next."""
+    chain = [*ctx.context_records, ctx.upstream, ctx.downstream]
+    for upstream, downstream in zip(chain, chain[1:]):
         ends = upstream.successful_ends()
         if len(ends) == 0:
             raise RetreadError(f"{upstream.name} never succeeded in its recorded result set; retrain it before adapting")
@@ -303,7 +375,7 @@ class OriginAdapter(Adapter):
     name, retrains = "origin", "downstream"
 
     def job(self, ctx):
-        return option_job(ctx.domain, ctx.downstream.name, start=StatePool(ctx.upstream.successful_ends().states))
+        return option_job(ctx.domain, ctx.downstream.name, start=ctx.upstream_ends)
 
 
 class OriginFinetuneAdapter(Adapter):
@@ -312,7 +384,7 @@ class OriginFinetuneAdapter(Adapter):
     name, retrains, warm_starts = "origin-finetune", "downstream", True
 
     def job(self, ctx):
-        start = Mixture([(StatePool(ctx.upstream.successful_ends().states), 0.5), (OwnOrigin(), 0.5)])
+        start = Mixture([(ctx.upstream_ends, 0.5), (OwnOrigin(), 0.5)])
         return option_job(ctx.domain, ctx.downstream.name, start=start,
                           warm_start=ctx.library.entry(ctx.downstream.name).path / "model.zip")
 

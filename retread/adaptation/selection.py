@@ -9,18 +9,21 @@ samples the retrained option needed to converge independently (its manifest),
 scaled down for warm starts.
 
 A method that retrains the upstream is run in the plan's context: the upstream
-learns from where the option before it really ends. A converged adaptation of
-the same pair made without that context is still reused while the upstream is
+learns from where the options before it really leave it. A converged adaptation
+made in a shorter tail of that context (only the option just before) counts as
+in context; one made without any context is still reused while the upstream is
 not already adapted, and the reason says so; one made in context wins over it.
 When the zoo holds a converged downstream adaptation trained from that retrained
-upstream's ends and measured better than the upstream's repair alone, it is used too.
+upstream's ends and measured better than the upstream's repair alone, it is used
+too, one made in the plan's context before one made without.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from retread.adaptation.adapters import ADAPTERS, Adaptation, Adapter, Context, context_label, final, get_adapter
+from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context, context_label, context_suffixes, final,
+                                         get_adapter)
 from retread.adaptation.library import Library
 from retread.composability.oracle import PairPrediction
 from retread.errors import choose
@@ -54,22 +57,30 @@ def chain_of(adapter: Adapter, upstream_variant: str | None, context: Context | 
 
 
 def cached_in_plan(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None,
-                   context: Context | None, budget: int | None) -> tuple[ZooEntry | None, bool]:
-    """The zoo's final adaptation of this pair for the plan (None: train or resume one), and whether it was made
-    in the plan's context.
+                   context: Context | None, budget: int | None) -> tuple[ZooEntry | None, Context | None]:
+    """The zoo's final adaptation of this pair for the plan (None: train or resume one), and the context it was
+    (or is to be) made in.
 
-    In order: converged in context; converged without it, only while the upstream is not already adapted (an
-    upstream trained from its own origin would undo the previous pair's repair); failed in context within
-    ``budget``."""
+    In order: converged in context, the whole context first, then its shorter tails; converged without one, only
+    while the upstream is not already adapted (an upstream trained from its own origin would undo the previous
+    pair's repair); failed in the whole context within ``budget``."""
     up_variant, chain = chain_of(adapter, upstream_variant, context)
-    entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain)
-    if entry is not None and entry.manifest["converged"]:
-        return entry, True
+    for tail in context_suffixes(chain):
+        entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, tail)
+        if entry is not None and entry.manifest["converged"]:
+            return entry, tail
     if chain is not None and upstream_variant is None:
         without = adapter.cached(library, pair.upstream, pair.downstream, up_variant)
         if without is not None and without.manifest["converged"]:
-            return without, False
-    return (entry, True) if entry is not None and final(entry, budget) else (None, True)
+            return without, None
+    entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain)
+    return (entry if entry is not None and final(entry, budget) else None), chain
+
+
+def in_plan_context(made_in: Context | None, context: Context | None, adapter: Adapter) -> bool:
+    """Whether an adaptation made in ``made_in`` runs the pair as the plan does, with ``context`` before the upstream
+    (the plan passes a context to the result methods only)."""
+    return made_in is not None or context is None or adapter.retrains == "downstream"
 
 
 def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str | None,
@@ -88,7 +99,8 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
     gain = max(0.0, target - pair.predicted_success)
     best, best_score, why = None, (-1, -1, -1.0), ""
     for adapter in ADAPTERS.values():
-        entry, in_context = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
+        entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
+        in_context = in_plan_context(made_in, context, adapter)
         cached = entry.manifest if entry is not None else None
         if cached is not None and not cached["converged"]:
             continue  # failed within this budget already
@@ -96,7 +108,7 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
             after = cached["after"]["measured"]["rate"]
             reason = (f"{adapter.name}: already adapted in the zoo, measured pair success {after:.0%} after repair"
                       + ("" if in_context else f" (made without the plan's context, {context_label(context)} before it)"))
-            chained = chained_fix(library, pair, cached["name"], after) if adapter.retrains == "upstream" else None
+            chained = chained_fix(library, pair, cached["name"], after, context) if adapter.retrains == "upstream" else None
             if chained is not None:  # judged with the downstream adaptation that follow_up adds after it
                 after = chained[1]
                 reason += f", {after:.0%} with {chained[0].name} from its ends"
@@ -129,9 +141,7 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
         if pair.verdict == "composable":
             continue
         upstream_variant = out.variants.get(pair.upstream)
-        previous = pairs[position - 1] if position else None
-        chained = previous is not None and previous.downstream == pair.upstream  # pairs of one plan, in order
-        context = (previous.upstream, out.variants.get(previous.upstream)) if chained else None
+        context = plan_context(pairs, position, out.variants)
         if method == "auto":
             adapter, why = choose_adapter(library, pair, upstream_variant, budget, context)
             if adapter is None:
@@ -141,11 +151,11 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
             adapter, why = get_adapter(method), f"{method}: chosen by the caller"
         up_variant, chain = chain_of(adapter, upstream_variant, context)
         # an upstream retrained from the context's ends supersedes an earlier adaptation of it: it starts there too
-        entry, in_context = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
-        if entry is not None and not in_context:
-            chain = None  # reuse the zoo's converged adaptation made without the context rather than train another
-            if method != "auto":  # auto's reason says so already
+        entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
+        if entry is not None and made_in != chain:
+            if made_in is None and method != "auto":  # auto's reason says so already
                 why += f" (reused; made without the plan's context, {context_label(context)} before {pair.upstream})"
+            chain = made_in  # reuse the zoo's converged adaptation made in less of the context rather than train another
         if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain) is None:
             out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain))
             out.variants[adapter.retrained(pair.upstream, pair.downstream)] = adapter.variant(
@@ -158,33 +168,49 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
             out.variants[adaptation.retrained] = adaptation.variant
             out.reasons.append(f"{pair.upstream} → {pair.downstream}: {why}")
             if method == "auto" and adapter.retrains == "upstream":
-                follow_up(library, pair, adaptation, out, budget, seed, measure_episodes, log)
+                follow_up(library, pair, adaptation, out, budget, seed, measure_episodes, log, context)
         else:
             out.reasons.append(f"{pair.upstream} → {pair.downstream}: {adapter.name} did not converge in {budget} steps; "
                                "kept the independent option")
     return out
 
 
-def chained_fix(library: Library, pair: PairPrediction, upstream_variant: str, better_than: float) -> tuple[Adapter, float] | None:
-    """The converged downstream adaptation in the zoo chained from the retrained upstream ``upstream_variant`` with the
-    highest measured pair success above ``better_than``, and that success; None if there is none.
+def plan_context(pairs: list[PairPrediction], position: int, variants: dict[str, str]) -> Context | None:
+    """The options a plan runs before ``pairs[position]``'s upstream, with the variants repaired so far: the unbroken
+    run of pairs before it (pairs of one plan, in order)."""
+    start = position
+    while start > 0 and pairs[start - 1].downstream == pairs[start].upstream:
+        start -= 1
+    return tuple((p.upstream, variants.get(p.upstream)) for p in pairs[start:position]) or None
+
+
+def chained_fix(library: Library, pair: PairPrediction, upstream_variant: str, better_than: float,
+                context: Context | None = None) -> tuple[Adapter, float, Context | None] | None:
+    """The converged downstream adaptation in the zoo chained from the retrained upstream ``upstream_variant``,
+    measured better than ``better_than``: its adapter, measured pair success and the context it was made in; None if
+    there is none. One made in the plan's ``context`` (or a tail of it) wins over one made without, then the highest
+    measured success.
 
     Only one made from that upstream's current policy counts (:meth:`Adapter.cached` checks the parents' hashes):
     once the upstream is retrained, the downstream trained from its old ends is not reused."""
-    best = None
+    best, best_score = None, None
     for adapter in ADAPTERS.values():
         if adapter.retrains != "downstream":
             continue
-        entry = adapter.cached(library, pair.upstream, pair.downstream, upstream_variant)
-        if entry is not None and entry.manifest["converged"]:
+        for made_in in [*context_suffixes(context), None]:
+            entry = adapter.cached(library, pair.upstream, pair.downstream, upstream_variant, made_in)
+            if entry is None or not entry.manifest["converged"]:
+                continue
             rate = entry.manifest["after"]["measured"]["rate"]
-            if rate > (best[1] if best else better_than):
-                best = (adapter, rate)
+            score = (made_in is not None, rate)
+            if rate > better_than and (best_score is None or score > best_score):
+                best, best_score = (adapter, rate, made_in), score
+            break  # the longest context it was made in is the one that counts
     return best
 
 
 def follow_up(library: Library, pair: PairPrediction, upstream_fix: Adaptation, out: Repair, budget: int, seed: int,
-              measure_episodes: int, log) -> None:
+              measure_episodes: int, log, context: Context | None = None) -> None:
     """``auto`` only: reuse a converged downstream adaptation chained from the retrained upstream, if the zoo
     measured it better. (A method named by the caller is that method alone.)
 
@@ -196,12 +222,12 @@ def follow_up(library: Library, pair: PairPrediction, upstream_fix: Adaptation, 
     if not measured.get("n"):
         return  # the upstream's repair was not measured: nothing to compare the chained pair with
     alone = measured["rate"]
-    chained = chained_fix(library, pair, upstream_fix.variant, alone)
+    chained = chained_fix(library, pair, upstream_fix.variant, alone, context)
     if chained is None:
         return
-    adapter, rate = chained
-    adaptation = adapter.adapt(library, pair.upstream, pair.downstream, budget, seed=seed,
-                               upstream_variant=upstream_fix.variant, measure_episodes=measure_episodes, log=log)
+    adapter, rate, made_in = chained
+    adaptation = adapter.adapt(library, pair.upstream, pair.downstream, budget, seed=seed, upstream_variant=upstream_fix.variant,
+                               context=made_in, measure_episodes=measure_episodes, log=log)
     out.adaptations.append(adaptation)
     out.variants[adaptation.retrained] = adaptation.variant
     out.reasons.append(f"{pair.upstream} → {pair.downstream}: then {adapter.name} from the adapted {pair.upstream}, already in "

@@ -26,6 +26,7 @@ class StepOutcome:
     steps: int
     start_features: np.ndarray
     end_features: np.ndarray
+    end_state: np.ndarray  # the simulator state it stopped in: a later option can be trained from there
 
 
 @dataclass
@@ -60,12 +61,13 @@ class ChainRunner:
         obs, info = env.reset(seed=seed, options={"start": start})
         start_features = info["features"]
         if not info["init_holds"]:
-            return StepOutcome(name, False, "init", 0, start_features, start_features)
+            return StepOutcome(name, False, "init", 0, start_features, start_features, self.sim.get_state())
         while True:
             obs, _, terminated, truncated, info = env.step(policy(obs))
             if terminated or truncated:
                 reason = "term" if info["is_success"] else (info["violation"] or "horizon")
-                return StepOutcome(name, bool(info["is_success"]), reason, info["steps"], start_features, info["features"])
+                return StepOutcome(name, bool(info["is_success"]), reason, info["steps"], start_features, info["features"],
+                                   info["end_state"])
 
     def run(self, options: Sequence[tuple[str, Policy]], *, seed: int, start: StartDistribution | None = None) -> ChainOutcome:
         """Run ``options`` in order; stop at the first failure."""
@@ -90,3 +92,14 @@ def measure_chain(domain: Domain, options: Sequence[tuple[str, Policy]], episode
         return [runner.run(options, seed=seed + e, start=start) for e in range(episodes)]
     finally:
         runner.close()
+
+
+def chain_end_states(domain: Domain, options: Sequence[tuple[str, Policy]], episodes: int, seed: int) -> list[np.ndarray]:
+    """Per option of the chain, the simulator states it really ended in when it succeeded, over ``episodes`` runs
+    from the first option's own origin: where the plan leaves each option (a later option's training pool)."""
+    ends: list[list[np.ndarray]] = [[] for _ in options]
+    for outcome in measure_chain(domain, options, episodes, seed):
+        for position, step in enumerate(outcome.steps):
+            if step.success:
+                ends[position].append(step.end_state)
+    return [np.array(states) for states in ends]

@@ -24,7 +24,7 @@ import numpy as np
 
 from retread.errors import RetreadError
 from retread.skills.features import FeatureLayout, FeatureView
-from retread.skills.io import atomic_path
+from retread.skills.io import write_npz_atomic
 
 FORMAT_VERSION = 1
 
@@ -101,9 +101,7 @@ class SampleSet:
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as f:
-                np.savez_compressed(f, header=np.array(json.dumps(self.header())), **self._arrays())
+        write_npz_atomic(path, header=np.array(json.dumps(self.header())), **self._arrays())
         return path
 
     @classmethod

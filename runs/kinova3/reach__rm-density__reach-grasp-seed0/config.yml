@@ -25,4 +25,4 @@ reward_scale: 1.0
 seed: 0
 success_threshold: 0.95
 torch_threads: 1
-total_steps: 50000
+total_steps: 100000

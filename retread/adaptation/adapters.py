@@ -99,6 +99,11 @@ def context_label(context: Context) -> str:
     return "-".join(context_names(context))
 
 
+def context_path(context: Context) -> str:
+    """In messages: ``reach → grasp → lift``."""
+    return " → ".join(context_names(context))
+
+
 def as_context(value) -> Context | None:
     """A manifest's context as a :data:`Context`; entries made before longer contexts store one ``[option, variant]``."""
     if not value:
@@ -176,7 +181,7 @@ class AdaptContext:
         policies = [(name, self.library.option(name, variant).policy) for name, variant in chain]
         *_, starts, ends = chain_end_states(self.domain, policies, episodes, self.seed + 555)
         if len(starts) == 0 or (retrains == "downstream" and len(ends) == 0):
-            raise RetreadError(f"in {episodes} runs of {' → '.join(context_names(chain))} from its origin the plan never "
+            raise RetreadError(f"in {episodes} runs of {context_path(chain)} from its origin the plan never "
                                f"got {'past' if len(starts) else 'to'} {self.upstream.name}; repair the earlier pairs first")
         write_npz_atomic(file, upstream_starts=starts, upstream_ends=ends)
         return StartPools(starts, ends)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context, context_label, context_suffixes, final,
+from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context, context_path, context_suffixes, final,
                                          get_adapter)
 from retread.adaptation.library import Library
 from retread.composability.oracle import PairPrediction
@@ -107,7 +107,7 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
         if cached is not None:
             after = cached["after"]["measured"]["rate"]
             reason = (f"{adapter.name}: already adapted in the zoo, measured pair success {after:.0%} after repair"
-                      + ("" if in_context else f" (made without the plan's context, {context_label(context)} before it)"))
+                      + ("" if in_context else f" (made without the plan's context, {context_path(context)} before it)"))
             chained = chained_fix(library, pair, cached["name"], after, context) if adapter.retrains == "upstream" else None
             if chained is not None:  # judged with the downstream adaptation that follow_up adds after it
                 after = chained[1]
@@ -154,7 +154,7 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
         entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
         if entry is not None and made_in != chain:
             if made_in is None and method != "auto":  # auto's reason says so already
-                why += f" (reused; made without the plan's context, {context_label(context)} before {pair.upstream})"
+                why += f" (reused; made without the plan's context, {context_path(context)} before {pair.upstream})"
             chain = made_in  # reuse the zoo's converged adaptation made in less of the context rather than train another
         if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain) is None:
             out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain))

@@ -8,7 +8,7 @@ and after with 95 % intervals, and each method's samples relative to the
 paper's Origin on the same pair. The paper's "training samples" figure is
 written as a bar chart PNG (+ CSV) beside the table.
 
-    .venv/bin/python benchmarks/adaptation.py --domain kinematic                 # report what is cached
+    .venv/bin/python benchmarks/adaptation.py                                     # report what is cached
     nohup .venv/bin/python benchmarks/adaptation.py --domain kinematic --run \\
         --pairs reach-grasp carry-place --methods origin origin-finetune rm-centroid rm-density \\
         --budget 150000 > logs/bench-adaptation.log 2>&1 &
@@ -27,6 +27,7 @@ from retread.adaptation.library import Library
 from retread.domains import get_domain
 from retread.errors import RunInUseError
 from retread.planning.figures import training_samples_bars
+from retread.planning.predict import DEFAULT_DOMAIN
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -66,7 +67,7 @@ def report(rows: list[dict]) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--domain", default="kinematic")
+    parser.add_argument("--domain", default=DEFAULT_DOMAIN)
     parser.add_argument("--run", action="store_true", help="adapt the requested pairs first (cached ones are reused)")
     parser.add_argument("--pairs", nargs="*", default=[], help="upstream-downstream, e.g. reach-grasp")
     parser.add_argument("--methods", nargs="*", default=["origin", "rm-centroid", "rm-density"])

@@ -25,12 +25,13 @@ from retread.adaptation.library import Library
 from retread.composability.oracle import COMPETENCE_METRICS, CompetenceModel
 from retread.domains.base import StatePool
 from retread.domains.chain import measure_chain
+from retread.planning.predict import DEFAULT_DOMAIN
 from retread.stats import rate_with_interval
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--domain", default="kinova3")
+    parser.add_argument("--domain", default=DEFAULT_DOMAIN)
     parser.add_argument("--upstream", default="carry")
     parser.add_argument("--downstream", default="place")
     parser.add_argument("--variants", default="none", help="comma-separated upstream entries; none = the zoo's own")

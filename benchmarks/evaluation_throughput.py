@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from retread.planning.evaluation import evaluate
+from retread.planning.predict import DEFAULT_DOMAIN
 
 
 def episodes_per_second(workers: int, args, ledger: Path) -> float:
@@ -34,7 +35,7 @@ def episodes_per_second(workers: int, args, ledger: Path) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="pick_place")
-    parser.add_argument("--domain", default="kinematic")
+    parser.add_argument("--domain", default=DEFAULT_DOMAIN)
     parser.add_argument("--backend", default="local")
     parser.add_argument("--sets", type=int, default=50, help="enough that starting the worker processes does not dominate")
     parser.add_argument("--episodes-per-set", type=int, default=10)

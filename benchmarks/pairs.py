@@ -16,13 +16,13 @@ import time
 
 from retread.adaptation.adapters import measure_pair
 from retread.adaptation.library import Library
-from retread.planning.predict import predict
+from retread.planning.predict import DEFAULT_DOMAIN, predict
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="pick_place")
-    parser.add_argument("--domain", default="kinematic")
+    parser.add_argument("--domain", default=DEFAULT_DOMAIN)
     parser.add_argument("--episodes", type=int, default=300)
     parser.add_argument("--seed", type=int, default=5)
     parser.add_argument("--json", default=None, help="also write the rows to this file")

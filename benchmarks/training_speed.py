@@ -17,6 +17,8 @@ import argparse
 import multiprocessing as mp
 import time
 
+from retread.planning.predict import DEFAULT_DOMAIN
+
 
 def _run(domain_name: str, option: str, steps: int, threads: int, n_envs: int, queue) -> None:
     import torch
@@ -56,7 +58,7 @@ def measure(domain: str, option: str, steps: int, threads: int, parallel: int, n
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--domain", default="kinova3")
+    parser.add_argument("--domain", default=DEFAULT_DOMAIN)
     parser.add_argument("--option", default="reach")
     parser.add_argument("--steps", type=int, default=2000)
     args = parser.parse_args()

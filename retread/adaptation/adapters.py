@@ -166,7 +166,7 @@ class AdaptContext:
     def upstream_ends(self) -> StatePool:
         return StatePool(self.pools.upstream_ends)
 
-    def start_pools(self, run_dir: Path, retrains: str, episodes: int) -> StartPools:
+    def start_pools(self, run_dir: Path, retrains: str, episodes: int, log=print) -> StartPools:
         """The run's start pools: read back if the run already made them (a resume trains on the same states),
         else from the recorded sets where they suffice, else rolled out ``episodes`` times and saved."""
         file = run_dir / "start_pools.npz"
@@ -179,7 +179,9 @@ class AdaptContext:
                 return StartPools(saved["upstream_starts"], saved["upstream_ends"])
         chain = [*self.context, (self.upstream.name, self.upstream_variant)]
         policies = [(name, self.library.option(name, variant).policy) for name, variant in chain]
+        log(f"rolling out {episodes} runs of {context_path(chain)} for the start states")
         *_, starts, ends = chain_end_states(self.domain, policies, episodes, self.seed + 555)
+        log(f"  {len(starts)} reached {self.upstream.name}, {len(ends)} of those it finished")
         if len(starts) == 0 or (retrains == "downstream" and len(ends) == 0):
             raise RetreadError(f"in {episodes} runs of {context_path(chain)} from its origin the plan never "
                                f"got {'past' if len(starts) else 'to'} {self.upstream.name}; repair the earlier pairs first")
@@ -239,7 +241,7 @@ class Adapter(ABC):
                               upstream_variant=upstream_variant, context=context)
         run_dir = default_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
-            ctx.pools = ctx.start_pools(run_dir, self.retrains, min(config.result_episodes, CONTEXT_ROLLOUTS))
+            ctx.pools = ctx.start_pools(run_dir, self.retrains, min(config.result_episodes, CONTEXT_ROLLOUTS), log)
             before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
             log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
             result = TrainResult.from_run(run_dir)

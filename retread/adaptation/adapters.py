@@ -86,6 +86,8 @@ def pair_options(upstream: str, downstream: str, upstream_variant: str | None = 
 
 # The options that run before the upstream in the plan, first to last, each with its adapted variant (None: the zoo's own).
 Context = tuple[tuple[str, "str | None"], ...]
+# Chain rollouts that give a context's states: enough distinct starts to train from, ~10 min on Kinova3.
+CONTEXT_ROLLOUTS = 300
 
 
 def context_names(context: Context) -> list[str]:
@@ -239,8 +241,7 @@ class Adapter(ABC):
                               upstream_variant=upstream_variant, context=context)
         run_dir = default_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
-            # as many chains as a result set has rollouts (Kinova3: 1 000 chains of four options, ~7 min)
-            ctx.pools = ctx.start_pools(run_dir, self.retrains, config.result_episodes, log)
+            ctx.pools = ctx.start_pools(run_dir, self.retrains, min(config.result_episodes, CONTEXT_ROLLOUTS), log)
             before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
             log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
             result = TrainResult.from_run(run_dir)

@@ -86,7 +86,8 @@ def pair_options(upstream: str, downstream: str, upstream_variant: str | None = 
 
 # The options that run before the upstream in the plan, first to last, each with its adapted variant (None: the zoo's own).
 Context = tuple[tuple[str, "str | None"], ...]
-# Chain rollouts that give a context's states: enough distinct starts to train from, ~10 min on Kinova3.
+# Chain rollouts that give a context's states: enough distinct starts to train from (Kinova3, four options:
+# 2 min, 234 carry ends). The shipped in-context entries were made with this many: changing it changes them.
 CONTEXT_ROLLOUTS = 300
 
 

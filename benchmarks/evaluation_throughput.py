@@ -1,7 +1,7 @@
 """Evaluation throughput with 1 and 2 workers (the issue's bar: 2 workers >= 1.8x one).
 
-    .venv/bin/python benchmarks/evaluation_throughput.py                     # kinematic, local process pool
-    .venv/bin/python benchmarks/evaluation_throughput.py --backend ray --strict
+    .venv/bin/python benchmarks/evaluation_throughput.py --domain kinematic   # the fast domain, local process pool
+    .venv/bin/python benchmarks/evaluation_throughput.py --domain kinematic --backend ray --strict
     .venv/bin/python benchmarks/evaluation_throughput.py --domain kinova3 --chain reach,grasp --sets 4
 
 Runs the same evaluation (the paper's protocol on the shipped zoo, independent

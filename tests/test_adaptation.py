@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import retread.adaptation.adapters as adapters_module
-from retread.adaptation.adapters import ADAPTERS, get_adapter, pair_label, parse_context
+from retread.adaptation.adapters import ADAPTERS, AdaptContext, get_adapter, pair_label, parse_context
 from retread.adaptation.goals import centroid_goal, density_goal, median_goal
 from retread.adaptation.library import Library
 from retread.adaptation.selection import cached_in_plan, choose_adapter, plan_context, repair
@@ -122,6 +123,16 @@ def test_a_longer_context_is_rolled_out_and_a_downstream_method_trains_from_wher
     again = get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, context=context, measure_episodes=2,
                                         log=lambda _: None)
     assert again.cached and again.variant == adapted.variant
+    # a resume reuses the saved states only if the same policies made them
+    run_dir = Path(f"runs/{DOMAIN}/{adapted.variant}-seed0")
+    ctx = AdaptContext(library, library.record("carry"), library.record("place"), 0, context=context)
+    said = []
+    assert np.array_equal(ctx.start_pools(run_dir, "downstream", 3, log=said.append).upstream_ends, carry_ends) and not said
+    with np.load(run_dir / "start_pools.npz") as pools:
+        arrays = dict(pools)
+    np.savez(run_dir / "start_pools.npz", **arrays | {"made_from": np.array(["0" * 64] * 3)})
+    ctx.start_pools(run_dir, "downstream", 3, log=said.append)
+    assert "rolled out from other policies" in said[0]
 
 
 @needs_zoo
@@ -143,6 +154,7 @@ def test_the_plan_context_is_every_option_before_the_upstream_and_a_tail_made_ad
     assert (entry.path, made_in) == (in_lift_context.entry.path, (("lift", None),))
     fixed = repair(library, pairs, "rm-centroid", TINY_BUDGET, train=False, log=lambda _: None)
     assert fixed.variants == {"carry": in_lift_context.variant} and not fixed.missing
+    assert "made in part of the plan's context, only lift before it" in fixed.reasons[0]
 
 
 @needs_zoo

@@ -86,8 +86,8 @@ def pair_options(upstream: str, downstream: str, upstream_variant: str | None = 
 
 # The options that run before the upstream in the plan, first to last, each with its adapted variant (None: the zoo's own).
 Context = tuple[tuple[str, "str | None"], ...]
-# Chain rollouts that give a context's states: enough distinct starts to train from (Kinova3, four options:
-# 2 min, 234 carry ends). The shipped in-context entries were made with this many: changing it changes them.
+# Chain rollouts that give a context's states: enough distinct starts to train from (Kinova3, reach → grasp →
+# lift → carry: 2 min, 234 carry ends). Kept with the run, not in the cache key: a change affects new runs only.
 CONTEXT_ROLLOUTS = 300
 
 
@@ -168,26 +168,43 @@ class AdaptContext:
         return StatePool(self.pools.upstream_ends)
 
     def start_pools(self, run_dir: Path, retrains: str, episodes: int, log=print) -> StartPools:
-        """The run's start pools: read back if the run already made them (a resume trains on the same states),
-        else from the recorded sets where they suffice, else rolled out ``episodes`` times and saved."""
-        file = run_dir / "start_pools.npz"
+        """The run's start pools: from the recorded sets where they suffice, else read back if this run already rolled
+        them out from the same policies (a resume trains on the same states), else rolled out ``episodes`` times
+        and saved. A result method needs only where the context leaves the upstream; a downstream method also
+        where the upstream then ends."""
+        recorded_ends = self.upstream.successful_ends().states
         if self.context is None:
-            return StartPools(None, self.upstream.successful_ends().states)
+            return StartPools(None, recorded_ends)
         if retrains == "upstream" and len(self.context) == 1:
-            return StartPools(self.context_records[0].successful_ends().states, self.upstream.successful_ends().states)
+            return StartPools(self.context_records[0].successful_ends().states, recorded_ends)
+        chain = [*self.context, *([(self.upstream.name, self.upstream_variant)] if retrains == "downstream" else [])]
+        made_from = np.array([self.library.entry(*c).manifest["files"]["model.zip"] for c in chain])
+        file = run_dir / "start_pools.npz"
         if file.exists():
             with np.load(file) as saved:
-                return StartPools(saved["upstream_starts"], saved["upstream_ends"])
-        chain = [*self.context, (self.upstream.name, self.upstream_variant)]
+                if "made_from" in saved and np.array_equal(saved["made_from"], made_from):
+                    return StartPools(saved["upstream_starts"], saved["upstream_ends"])
+            log(f"{file} was rolled out from other policies; rolling it out again")
         policies = [(name, self.library.option(name, variant).policy) for name, variant in chain]
+        first, first_variant = chain[0]
         log(f"rolling out {episodes} runs of {context_path(chain)} for the start states")
-        *_, starts, ends = chain_end_states(self.domain, policies, episodes, self.seed + 555)
-        log(f"  {len(starts)} reached {self.upstream.name}, {len(ends)} of those it finished")
-        if len(starts) == 0 or (retrains == "downstream" and len(ends) == 0):
+        ends = chain_end_states(self.domain, policies, episodes, self.seed + 555,
+                                trained_start(self.library.record(first, first_variant), first_variant))
+        starts = ends[len(self.context) - 1]
+        upstream_ends = ends[-1] if retrains == "downstream" else recorded_ends
+        log(f"  {len(starts)} reached {self.upstream.name}" + (f", {len(upstream_ends)} of those it finished"
+                                                              if retrains == "downstream" else ""))
+        if len(starts) == 0 or len(upstream_ends) == 0:
             raise RetreadError(f"in {episodes} runs of {context_path(chain)} from its origin the plan never "
                                f"got {'past' if len(starts) else 'to'} {self.upstream.name}; repair the earlier pairs first")
-        write_npz_atomic(file, upstream_starts=starts, upstream_ends=ends)
-        return StartPools(starts, ends)
+        write_npz_atomic(file, upstream_starts=starts, upstream_ends=upstream_ends, made_from=made_from)
+        return StartPools(starts, upstream_ends)
+
+
+def trained_start(record: OptionRecord, variant: str | None) -> StatePool | None:
+    """Where an option starts when nothing runs before it: its own origin (None), or for an adapted entry the states
+    it was trained from."""
+    return StatePool(record.origin.states) if variant else None
 
 
 class Adapter(ABC):
@@ -319,10 +336,8 @@ class Adapter(ABC):
             return quality
         if ctx.context is not None:
             start = ctx.upstream_start
-        elif up_variant and ctx.upstream_variant == up_variant:
-            start = StatePool(up_record.origin.states)  # an adapted upstream starts where it was trained to
-        else:
-            start = None
+        else:  # an adapted upstream this pair chains from starts where it was trained to; a retrained one at its origin
+            start = trained_start(up_record, up_variant) if up_variant == ctx.upstream_variant else None
         measured = measure_pair(library, (upstream, up_variant), (downstream, down_variant), episodes, seed + 777, start)
         return quality | {"measured": measured}
 
@@ -341,13 +356,14 @@ def pair_label(library: Library, manifest: dict) -> str:
     chained_from = manifest.get("upstream_variant")
     context = as_context(manifest.get("context"))
     before = "".join(f"{name}→" for name in context_names(context or ()))
-    if chained_from and library.has(upstream, chained_from) and context:
-        return f"{before}{upstream}[{library.entry(upstream, chained_from).manifest['method']}]→{downstream}"
     if chained_from and library.has(upstream, chained_from):
         chained = library.entry(upstream, chained_from).manifest
-        label = pair_label(library, chained)
-        if chained["option"] == chained["pair"][0]:  # a result method: drop the pair's downstream, which is this one's
-            label = label.rsplit("→", 1)[0]
+        if context:  # its own context says what ran before the upstream
+            label = f"{before}{upstream}"
+        else:
+            label = pair_label(library, chained)
+            if chained["option"] == chained["pair"][0]:  # a result method: drop the pair's downstream, which is this one's
+                label = label.rsplit("→", 1)[0]
         return f"{label}[{chained['method']}]→{downstream}"
     return f"{before}{chained_from or upstream}→{downstream}"
 

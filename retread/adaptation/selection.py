@@ -10,8 +10,9 @@ scaled down for warm starts.
 
 A method that retrains the upstream is run in the plan's context: the upstream
 learns from where the options before it really leave it. A converged adaptation
-made in a shorter tail of that context (only the option just before) counts as
-in context; one made without any context is still reused while the upstream is
+made in a shorter tail of that context (the options just before the upstream,
+rolled out from the first of them) counts as in context, and the reason says
+so; one made without any context is still reused while the upstream is
 not already adapted, and the reason says so; one made in context wins over it.
 When the zoo holds a converged downstream adaptation trained from that retrained
 upstream's ends and measured better than the upstream's repair alone, it is used
@@ -77,10 +78,13 @@ def cached_in_plan(library: Library, adapter: Adapter, pair: PairPrediction, ups
     return (entry if entry is not None and final(entry, budget) else None), chain
 
 
-def in_plan_context(made_in: Context | None, context: Context | None, adapter: Adapter) -> bool:
-    """Whether an adaptation made in ``made_in`` runs the pair as the plan does, with ``context`` before the upstream
-    (the plan passes a context to the result methods only)."""
-    return made_in is not None or context is None or adapter.retrains == "downstream"
+def context_note(made_in: Context | None, chain: Context | None) -> str:
+    """What a reason adds when an adaptation was made in less than the plan's context ``chain``."""
+    if made_in == chain:
+        return ""
+    if made_in is None:
+        return f" (made without the plan's context, {context_path(chain)} before it)"
+    return f" (made in part of the plan's context, only {context_path(made_in)} before it)"
 
 
 def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str | None,
@@ -100,19 +104,19 @@ def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str
     best, best_score, why = None, (-1, -1, -1.0), ""
     for adapter in ADAPTERS.values():
         entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
-        in_context = in_plan_context(made_in, context, adapter)
+        chain = chain_of(adapter, upstream_variant, context)[1]
         cached = entry.manifest if entry is not None else None
         if cached is not None and not cached["converged"]:
             continue  # failed within this budget already
         if cached is not None:
             after = cached["after"]["measured"]["rate"]
             reason = (f"{adapter.name}: already adapted in the zoo, measured pair success {after:.0%} after repair"
-                      + ("" if in_context else f" (made without the plan's context, {context_path(context)} before it)"))
+                      + context_note(made_in, chain))
             chained = chained_fix(library, pair, cached["name"], after, context) if adapter.retrains == "upstream" else None
             if chained is not None:  # judged with the downstream adaptation that follow_up adds after it
                 after = chained[1]
                 reason += f", {after:.0%} with {chained[0].name} from its ends"
-            score = (1, int(in_context), after)
+            score = (1, int(made_in is not None or chain is None), after)  # made in (part of) the context first
         else:
             cost, cost_why = estimated_cost(library, adapter, pair)
             score = (0, 0, gain / cost)
@@ -153,8 +157,8 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
         # an upstream retrained from the context's ends supersedes an earlier adaptation of it: it starts there too
         entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
         if entry is not None and made_in != chain:
-            if made_in is None and method != "auto":  # auto's reason says so already
-                why += f" (reused; made without the plan's context, {context_path(context)} before {pair.upstream})"
+            if method != "auto":  # auto's reason says so already
+                why += context_note(made_in, chain)
             chain = made_in  # reuse the zoo's converged adaptation made in less of the context rather than train another
         if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain) is None:
             out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain))

@@ -94,11 +94,13 @@ def measure_chain(domain: Domain, options: Sequence[tuple[str, Policy]], episode
         runner.close()
 
 
-def chain_end_states(domain: Domain, options: Sequence[tuple[str, Policy]], episodes: int, seed: int) -> list[np.ndarray]:
+def chain_end_states(domain: Domain, options: Sequence[tuple[str, Policy]], episodes: int, seed: int,
+                     start: StartDistribution | None = None) -> list[np.ndarray]:
     """Per option of the chain, the simulator states it really ended in when it succeeded, over ``episodes`` runs
-    from the first option's own origin: where the plan leaves each option (a later option's training pool)."""
+    from ``start`` (default: the first option's own origin): where the plan leaves each option (a later option's
+    training pool)."""
     ends: list[list[np.ndarray]] = [[] for _ in options]
-    for outcome in measure_chain(domain, options, episodes, seed):
+    for outcome in measure_chain(domain, options, episodes, seed, start):
         for position, step in enumerate(outcome.steps):
             if step.success:
                 ends[position].append(step.end_state)

@@ -55,13 +55,14 @@ def adapted_rows(library: Library) -> list[dict]:
 
 def report(rows: list[dict]) -> None:
     origin_samples = {r["pair"]: r["samples"] for r in rows if r["method"] == "origin" and r["converged"]}
-    header = f"{'pair':<38} {'method':<20} {'retrains':<8} {'samples':>8} {'conv':>5} {'/origin':>7}  {'before':<34} {'after':<34}"
+    width = max([len("pair"), *(len(r["pair"]) for r in rows)])
+    header = f"{'pair':<{width}} {'method':<20} {'retrains':<8} {'samples':>8} {'conv':>5} {'/origin':>7}  {'before':<34} {'after':<34}"
     print(header)
     print("-" * len(header))
     for r in sorted(rows, key=lambda r: (r["pair"], r["method"])):
         ratio = origin_samples.get(r["pair"])
         ratio_text = f"{r['samples'] / ratio:7.2f}" if ratio and r["converged"] else "      -"
-        print(f"{r['pair']:<38} {r['method']:<20} {r['retrained']:<8} {r['samples']:>8} {'yes' if r['converged'] else 'no':>5} "
+        print(f"{r['pair']:<{width}} {r['method']:<20} {r['retrained']:<8} {r['samples']:>8} {'yes' if r['converged'] else 'no':>5} "
               f"{ratio_text}  {_interval(r['before']):<34} {_interval(r['after']):<34}")
 
 

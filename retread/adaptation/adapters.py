@@ -183,7 +183,8 @@ class AdaptContext:
         if file.exists():
             with np.load(file) as saved:
                 if "made_from" in saved and np.array_equal(saved["made_from"], made_from):
-                    return StartPools(saved["upstream_starts"], saved["upstream_ends"])
+                    return StartPools(saved["upstream_starts"],
+                                      saved["upstream_ends"] if retrains == "downstream" else recorded_ends)
             log(f"{file} was rolled out from other policies; rolling it out again")
         policies = [(name, self.library.option(name, variant).policy) for name, variant in chain]
         first, first_variant = chain[0]
@@ -197,7 +198,8 @@ class AdaptContext:
         if len(starts) == 0 or len(upstream_ends) == 0:
             raise RetreadError(f"in {episodes} runs of {context_path(chain)} from its origin the plan never "
                                f"got {'past' if len(starts) else 'to'} {self.upstream.name}; repair the earlier pairs first")
-        write_npz_atomic(file, upstream_starts=starts, upstream_ends=upstream_ends, made_from=made_from)
+        rolled = {"upstream_ends": upstream_ends} if retrains == "downstream" else {}  # else the recorded set: not copied
+        write_npz_atomic(file, upstream_starts=starts, made_from=made_from, **rolled)
         return StartPools(starts, upstream_ends)
 
 

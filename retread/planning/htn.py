@@ -17,6 +17,12 @@ The task methods are written by hand, one task per sub-goal
 (``achieve_near``, ``achieve_holding``, ``achieve_lifted``, ...), each with an
 "already achieved" alternative; the search backtracks across alternatives.
 
+A new task (or a new domain's options) is declared, not written into these
+tables: :func:`register_option` gives the planner an option's symbolic model
+(an :class:`OptionSchema`), :func:`register_task` a task (a :class:`TaskSpec`:
+its facts, its options, its goal and its HTN methods). Both are remembered for
+the worker processes of ``plan_and_execute(..., workers=N)`` and ``evaluate``.
+
 GTPyhop keeps process-wide state (the current domain, verbosity, strategy), so
 every call here sets all three under a lock and restores them afterwards.
 """
@@ -28,11 +34,13 @@ import io
 import itertools
 import threading
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from retread.errors import RetreadError, choose, did_you_mean
+from retread.registrations import remember
 
 # GTPyhop prints a banner on import (unless GTPYHOP_QUIET=true in the env).
 with contextlib.redirect_stdout(io.StringIO()):
@@ -45,6 +53,10 @@ __all__ = [
     "TaskSpec",
     "OPTIONS",
     "TASKS",
+    "PICK_PLACE",
+    "OPEN_DOOR",
+    "register_option",
+    "register_task",
     "task_names",
     "task_facts",
     "plan",
@@ -182,6 +194,19 @@ def _make_action(schema: OptionSchema) -> Callable:
 _ACTIONS: dict[str, Callable] = {name: _make_action(s) for name, s in OPTIONS.items()}
 
 
+def register_option(schema: OptionSchema) -> None:
+    """Give the planner the symbolic model of an option: its INIT facts (``pre``) and TERM facts (``eff``).
+
+    Only an option that no built-in schema models needs it (a new domain's): ``OptionSchema("press", ("obj",),
+    pre=(("near", ("obj",), True),), eff=(("pressed", ("obj",), True),))``. The option's numeric INIT and TERM
+    are its domain's :class:`~retread.skills.option.OptionSpec`; the two must agree. Register an option before
+    the tasks that use it; registering a name again replaces it.
+    """
+    OPTIONS[schema.name] = schema
+    _ACTIONS[schema.name] = _make_action(schema)
+    remember(register_option, schema)
+
+
 # --- task methods (HTN) ----------------------------------------------------
 
 
@@ -195,7 +220,7 @@ def _already(var: str):
     def method(state, *objs):
         return [] if _holds(state, var, *objs) else False
 
-    method.__name__ = f"m_already_{var}"
+    method.__name__ = method.__qualname__ = f"m_already_{var}"  # the module-level name: pickles by reference
     return method
 
 
@@ -271,15 +296,21 @@ def m_open_door(state, door):
 
 # --- tasks -----------------------------------------------------------------
 
+# (task or sub-goal, its methods in the order GTPyhop tries them)
+Methods = tuple[tuple[str, tuple[Callable, ...]], ...]
+
 
 @dataclass(frozen=True)
 class TaskSpec:
-    """A top-level task: its GTPyhop domain and its symbolic abstraction.
+    """A top-level task: its symbolic abstraction, its options, its goal and its HTN methods.
 
-    ``facts`` binds each flat fact name to a state variable and task roles;
-    ``option_roles`` says which task roles each option of the task is called
-    with; ``requires`` lists consistency rules ``(fact, needed fact)`` that
-    hold in every state the options can produce (see :func:`_check_consistent`).
+    ``facts`` binds each flat fact name (as the domain's ``facts()`` reports it) to a state variable and task
+    roles; ``option_roles`` says which task roles each option of the task is called with (every option needs an
+    :class:`OptionSchema`); ``goal`` is the facts that must hold at the end; ``methods`` decompose the task and
+    its sub-goals into options, each method a top-level function ``(state, *args) -> list of (task or option,
+    *args)``, or ``False`` where it does not apply (see :data:`PICK_PLACE` and the ``m_*`` methods it reuses);
+    ``requires`` lists consistency rules ``(fact, needed fact, why)`` that hold in every state the options can
+    produce (see :func:`_check_consistent`).
     """
 
     name: str
@@ -288,8 +319,8 @@ class TaskSpec:
     facts: tuple[tuple[str, str, tuple[str, ...]], ...]
     option_roles: tuple[tuple[str, tuple[str, ...]], ...]
     goal: tuple[tuple[str, bool], ...]
-    requires: tuple[tuple[str, str, str], ...]
-    domain: gtpyhop.Domain
+    methods: Methods
+    requires: tuple[tuple[str, str, str], ...] = ()
     constants: tuple[tuple[str, str], ...] = ()  # extra roles with fixed objects
     rigid: tuple[tuple[str, str, str], ...] = ()  # (relation, from role, to role)
 
@@ -307,100 +338,114 @@ class TaskSpec:
     def roles(self, args: Sequence[str]) -> dict[str, str]:
         return {**dict(zip(self.params, args)), **dict(self.constants)}
 
+    @cached_property
+    def domain(self) -> gtpyhop.Domain:
+        """The GTPyhop domain that plans this task: its options' actions and its methods (built when first used)."""
+        with _LOCK:
+            previous = _gtp.current_domain
+            try:
+                domain = gtpyhop.Domain(f"retread_{self.name}")  # also makes it GTPyhop's current domain
+                gtpyhop.declare_actions(*(_ACTIONS[option] for option in self.options))
+                for task, methods in self.methods:
+                    gtpyhop.declare_task_methods(task, *methods)
+            finally:
+                _gtp.current_domain = previous
+        return domain
 
-def _build_domain(name: str, tasks: Mapping[str, Iterable[Callable]], actions: Iterable[str]):
-    domain = gtpyhop.Domain(name)  # also makes it GTPyhop's current domain
-    gtpyhop.declare_actions(*(_ACTIONS[a] for a in actions))
-    for task, methods in tasks.items():
-        gtpyhop.declare_task_methods(task, *methods)
-    return domain
-
-
-def _build_tasks() -> dict[str, TaskSpec]:
-    previous = _gtp.current_domain
-    try:
-        pick_place_domain = _build_domain(
-            "retread_pick_place",
-            {
-                "pick_place": (m_already_placed, m_place_now, m_pick_place),
-                "achieve_near": (m_already_near, m_reach),
-                "achieve_holding": (m_already_holding, m_grasp),
-                "achieve_lifted": (m_already_lifted, m_lift),
-                "achieve_above": (m_already_above, m_carry),
-            },
-            ("reach", "grasp", "lift", "carry", "place"),
-        )
-        open_door_domain = _build_domain(
-            "retread_open_door",
-            {
-                "open_door": (m_already_open, m_open_door),
-                "achieve_near": (m_already_near, m_reach),
-                "achieve_holding": (m_already_holding, m_grasp),
-                "achieve_turned": (m_already_turned, m_turn),
-            },
-            ("reach", "grasp", "turn", "pull"),
-        )
-    finally:
-        _gtp.current_domain = previous  # building a Domain switched it
-    return {
-        "pick_place": TaskSpec(
-            name="pick_place",
-            params=("item", "target"),
-            default_args=("cup", "target"),
-            facts=(
-                ("near", "near", ("item",)),
-                ("holding", "holding", ("item",)),
-                ("lifted", "lifted", ("item",)),
-                ("above_target", "above", ("item", "target")),
-                ("placed", "placed", ("item", "target")),
-            ),
-            option_roles=(
-                ("reach", ("item",)),
-                ("grasp", ("item",)),
-                ("lift", ("item",)),
-                ("carry", ("item", "target")),
-                ("place", ("item", "target")),
-            ),
-            goal=(("placed", True),),
-            requires=(
-                ("lifted", "holding", "only lift makes it lifted, which needs holding; "
-                                      "place clears both"),
-                ("holding", "near", "only grasp makes it held, which needs near; "
-                                    "nothing clears near"),
-            ),
-            domain=pick_place_domain,
-        ),
-        "open_door": TaskSpec(
-            name="open_door",
-            params=("door",),
-            default_args=("door",),
-            facts=(
-                ("near_handle", "near", ("handle",)),
-                ("holding_handle", "holding", ("handle",)),
-                ("handle_turned", "turned", ("handle",)),
-                ("door_open", "open", ("door",)),
-            ),
-            option_roles=(
-                ("reach", ("handle",)),
-                ("grasp", ("handle",)),
-                ("turn", ("handle",)),
-                ("pull", ("door",)),
-            ),
-            goal=(("door_open", True),),
-            requires=(
-                ("handle_turned", "holding_handle", "only turn turns it, which needs holding; "
-                                                    "nothing releases the handle"),
-                ("holding_handle", "near_handle", "only grasp makes it held, which needs near; "
-                                                  "nothing clears near"),
-            ),
-            domain=open_door_domain,
-            constants=(("handle", "handle"),),  # every door has one handle, named 'handle'
-            rigid=(("handle_of", "door", "handle"),),
-        ),
-    }
+    def __getstate__(self) -> dict:
+        # pickled as its declaration (a worker process's copy builds its own GTPyhop domain): the actions do not pickle
+        return {k: v for k, v in self.__dict__.items() if k != "domain"}
 
 
-TASKS: dict[str, TaskSpec] = _build_tasks()
+#: getting hold of an object (cup or handle), shared by both tasks
+GET_HOLD_OF: Methods = (
+    ("achieve_near", (m_already_near, m_reach)),
+    ("achieve_holding", (m_already_holding, m_grasp)),
+)
+#: ... and bringing it, lifted, above a destination
+BRING_ABOVE: Methods = (
+    *GET_HOLD_OF,
+    ("achieve_lifted", (m_already_lifted, m_lift)),
+    ("achieve_above", (m_already_above, m_carry)),
+)
+
+PICK_PLACE = TaskSpec(
+    name="pick_place",
+    params=("item", "target"),
+    default_args=("cup", "target"),
+    facts=(
+        ("near", "near", ("item",)),
+        ("holding", "holding", ("item",)),
+        ("lifted", "lifted", ("item",)),
+        ("above_target", "above", ("item", "target")),
+        ("placed", "placed", ("item", "target")),
+    ),
+    option_roles=(
+        ("reach", ("item",)),
+        ("grasp", ("item",)),
+        ("lift", ("item",)),
+        ("carry", ("item", "target")),
+        ("place", ("item", "target")),
+    ),
+    goal=(("placed", True),),
+    methods=(("pick_place", (m_already_placed, m_place_now, m_pick_place)), *BRING_ABOVE),
+    requires=(
+        ("lifted", "holding", "only lift makes it lifted, which needs holding; "
+                              "place clears both"),
+        ("holding", "near", "only grasp makes it held, which needs near; "
+                            "nothing clears near"),
+    ),
+)
+
+OPEN_DOOR = TaskSpec(
+    name="open_door",
+    params=("door",),
+    default_args=("door",),
+    facts=(
+        ("near_handle", "near", ("handle",)),
+        ("holding_handle", "holding", ("handle",)),
+        ("handle_turned", "turned", ("handle",)),
+        ("door_open", "open", ("door",)),
+    ),
+    option_roles=(
+        ("reach", ("handle",)),
+        ("grasp", ("handle",)),
+        ("turn", ("handle",)),
+        ("pull", ("door",)),
+    ),
+    goal=(("door_open", True),),
+    methods=(("open_door", (m_already_open, m_open_door)), *GET_HOLD_OF,
+             ("achieve_turned", (m_already_turned, m_turn))),
+    requires=(
+        ("handle_turned", "holding_handle", "only turn turns it, which needs holding; "
+                                            "nothing releases the handle"),
+        ("holding_handle", "near_handle", "only grasp makes it held, which needs near; "
+                                          "nothing clears near"),
+    ),
+    constants=(("handle", "handle"),),  # every door has one handle, named 'handle'
+    rigid=(("handle_of", "door", "handle"),),
+)
+
+TASKS: dict[str, TaskSpec] = {spec.name: spec for spec in (PICK_PLACE, OPEN_DOOR)}
+
+
+def register_task(spec: TaskSpec) -> None:
+    """Make ``spec`` a task the planner, :func:`retread.predict`, :func:`retread.plan_and_execute`,
+    :func:`retread.evaluate` and the CLI know by its name, also in their worker processes.
+
+    Its options need symbolic models (the built-in ones, or :func:`register_option`), and the domain it runs in
+    must report its facts. Registering a name again replaces the task.
+    """
+    for option in spec.options:
+        if option not in OPTIONS:
+            raise did_you_mean(f"option of task {spec.name!r} (register its OptionSchema with register_option)",
+                               option, OPTIONS)
+    if spec.name not in dict(spec.methods):
+        raise RetreadError(f"task {spec.name!r} has no methods for itself: methods must include "
+                           f"({spec.name!r}, (method, ...))")
+    spec.domain  # built now: a mistake in the methods shows here, not at the first plan
+    TASKS[spec.name] = spec
+    remember(register_task, spec)
 
 
 # --- input checking ----------------------------------------------------------

@@ -1,10 +1,16 @@
-"""The local process pool shared by ``plan_and_execute`` and the evaluation harness."""
+"""The local process pool shared by ``plan_and_execute`` and the evaluation harness.
+
+Each worker starts with the driver's registrations (:mod:`retread.registrations`): a task or domain a script
+registered works in the workers too.
+"""
 
 from __future__ import annotations
 
 import os
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
+
+from retread.registrations import Registration, replay, snapshot
 
 
 def _single_threaded_worker() -> None:
@@ -13,9 +19,15 @@ def _single_threaded_worker() -> None:
     os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 
+def _start_worker(registrations: tuple[Registration, ...]) -> None:
+    _single_threaded_worker()
+    replay(registrations)
+
+
 def spawn_pool(workers: int) -> ProcessPoolExecutor:
     """Spawn, not fork: the driver may hold torch/OpenMP threads, which do not survive a fork."""
-    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_single_threaded_worker)
+    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_start_worker,
+                               initargs=(snapshot(),))
 
 
 def default_workers() -> int:

@@ -28,6 +28,7 @@ option's origin, and the states are kept with the run so that it resumes on them
 
 from __future__ import annotations
 
+import shutil
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -44,9 +45,10 @@ from retread.domains.base import Mixture, OwnOrigin, StatePool
 from retread.domains.chain import chain_end_states, measure_chain
 from retread.domains.training import default_run_dir, option_config, option_job
 from retread.errors import RetreadError, choose
+from retread.registrations import remember
 from retread.skills.io import exclusive_dir, write_json_atomic, write_npz_atomic
 from retread.skills.training import TrainingJob, TrainResult, train
-from retread.skills.zoo import ZooEntry, publish, read_entry
+from retread.skills.zoo import ZooEntry, adapted_dir, publish, read_entry
 from retread.stats import rate_with_interval
 
 
@@ -268,12 +270,15 @@ class Adapter(ABC):
             if result is None or not (result.converged or result.steps >= budget):  # else: finished, not yet published
                 result = train(self.job(ctx), config, run_dir, resume=(run_dir / "checkpoint" / "state.json").exists(),
                                progress=progress, log=log)
-            entry = publish(run_dir, library.root / "adapted" / variant, {
+            entry = publish(run_dir, adapted_dir(library.root, variant, result.converged), {
                 "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
                 "upstream_variant": upstream_variant, "context": [list(c) for c in context] if context else None,
                 "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant, context),
                 "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context),
             })
+            earlier = adapted_dir(library.root, variant, not result.converged)  # published there before this resume
+            if earlier.exists():
+                shutil.rmtree(earlier)
             after = self._pair_quality(ctx, library, upstream, downstream, variant, measure_episodes, seed)
             write_json_atomic(entry.path / "manifest.json", entry.manifest | {"before": before, "after": after})
         entry = read_entry(entry.path)
@@ -478,5 +483,28 @@ ADAPTERS: dict[str, Adapter] = {
 }
 
 
+# what repair and evaluation call the choices that are not an adapter
+RESERVED_NAMES = ("none", "auto", "independent")
+
+
 def get_adapter(name: str) -> Adapter:
     return ADAPTERS[choose("adaptation method", name, ADAPTERS)]
+
+
+def register_adapter(adapter: Adapter) -> None:
+    """Make ``adapter`` a repair method by its ``name``: ``plan_and_execute(..., method=name)``, a variant of
+    ``evaluate`` and one more candidate that ``method="auto"`` weighs, also in worker processes.
+
+    ``adapter`` is an instance of an :class:`Adapter` subclass defined at the top level of a module: ``retrains``
+    says which option of the pair it retrains (``"upstream"`` or ``"downstream"``), ``warm_starts`` whether it
+    continues that option's policy, and :meth:`Adapter.job` returns the training job (its start distribution and
+    task; :class:`OriginAdapter` and :class:`SupportAdapter` are short examples). Its adaptations are cached in the
+    zoo like the built-in ones. Registering a name again replaces the adapter.
+    """
+    if not isinstance(adapter, Adapter):
+        raise RetreadError(f"register_adapter takes an Adapter instance, got {adapter!r}")
+    if adapter.name in RESERVED_NAMES:
+        raise RetreadError(f"an adapter cannot be called {adapter.name!r}: {', '.join(RESERVED_NAMES)} name other choices")
+    choose(f"retrains of adapter {adapter.name!r}", adapter.retrains, ("upstream", "downstream"))
+    ADAPTERS[adapter.name] = adapter
+    remember(register_adapter, adapter)

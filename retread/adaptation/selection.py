@@ -30,7 +30,12 @@ from retread.composability.oracle import PairPrediction
 from retread.errors import choose
 from retread.skills.zoo import ZooEntry
 
-METHODS = ("none", "auto", *ADAPTERS)
+
+def method_names() -> tuple[str, ...]:
+    """What a repair's ``method`` may be: none, auto or an adapter, built in or registered."""
+    return ("none", "auto", *ADAPTERS)
+
+
 # A warm-started policy starts close to the answer; until the zoo has measured it, assume it needs this share.
 WARM_START_COST = 0.5
 
@@ -137,7 +142,7 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
     With ``train=False`` nothing is trained: an adaptation the zoo cannot supply goes into
     ``missing`` as the command that makes it, and later pairs are named as if it had converged.
     """
-    choose("method", method, METHODS)
+    choose("method", method, method_names())
     out = Repair()
     if method == "none":
         return out

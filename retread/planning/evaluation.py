@@ -49,11 +49,15 @@ from retread.stats import wilson_interval
 SCHEMA_VERSION = 1
 INDEPENDENT = "independent"
 AUTO = "auto"  # per pair, the repair `retread run --method auto` would choose
-VARIANTS = (INDEPENDENT, AUTO, *ADAPTERS)
 BACKENDS = ("local", "ray")
 RAY_MAX_RETRIES = 2
 
 Progress = Callable[[int, int], None]  # (sets done, sets to run)
+
+
+def variant_names() -> tuple[str, ...]:
+    """What can be evaluated: the independent options, auto's repair or an adapter's, built in or registered."""
+    return (INDEPENDENT, AUTO, *ADAPTERS)
 
 
 # --- seeds and prefixes (pure) -------------------------------------------------
@@ -135,7 +139,7 @@ def variant_mapping(library: Library, plan: Sequence[str], variant: str, *, budg
     """
     from retread.adaptation.selection import repair
 
-    choose("variant", variant, VARIANTS)
+    choose("variant", variant, variant_names())
     if variant == INDEPENDENT:
         return {}
     pairs = pairs if pairs is not None else _pair_predictions(library, plan)
@@ -573,7 +577,7 @@ def evaluate(
     if not variants:
         raise RetreadError("no variant to evaluate; pass e.g. --variants independent,origin")
     for variant in variants:
-        choose("variant", variant, VARIANTS)
+        choose("variant", variant, variant_names())
     if sets < 1 or episodes_per_set < 1:
         raise RetreadError(f"need at least one set of one episode (got {sets} sets of {episodes_per_set})")
     workers = max(1, int(workers if workers is not None else default_workers()))

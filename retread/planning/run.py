@@ -8,7 +8,7 @@ from typing import Callable
 import numpy as np
 
 from retread.adaptation.library import Library
-from retread.adaptation.selection import METHODS, Repair, repair
+from retread.adaptation.selection import Repair, method_names, repair
 from retread.errors import choose
 from retread.planning.executor import EpisodeReport, Executor
 from retread.planning.pool import spawn_pool
@@ -101,7 +101,7 @@ def plan_and_execute(
     Episode ``e`` runs with seed ``seed + e`` whatever ``workers`` is, so the report is the same for any
     worker count; ``workers > 1`` runs chunks of episodes on a process pool, one simulator per worker.
     """
-    choose("method", method, METHODS)
+    choose("method", method, method_names())
     independent = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed)
     library = Library.of(domain)
     fixes = repair(library, independent.pairs, method, budget, seed=seed, log=log)

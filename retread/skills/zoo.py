@@ -1,10 +1,14 @@
 """The zoo: trained options shipped with their sets and a manifest of how they were made.
 
-An entry is a folder ``zoo/<domain>/<option>/`` (independent options) or
-``zoo/<domain>/adapted/<name>/`` (adapted ones) holding ``model.zip``,
-``origin.npz``, ``result.npz``, ``episodes.npz``, ``config.yml`` and
-``manifest.json`` (command, seed, steps, samples to convergence, success with
-interval, library versions, SHA-256 of every file). Loading verifies the hashes.
+An entry is a folder ``zoo/<domain>/<option>/`` (independent options),
+``zoo/<domain>/adapted/<name>/`` (converged adaptations) or
+``zoo/<domain>/partial/<name>/`` (adaptations that used their budget without
+converging: kept for their measurements and so that ``auto`` does not retry
+them, but not package data; a larger ``--budget`` resumes one from its run's
+checkpoint under ``runs/``), holding ``model.zip``, ``origin.npz``,
+``result.npz``, ``episodes.npz``, ``config.yml`` and ``manifest.json``
+(command, seed, steps, samples to convergence, success with interval, library
+versions, SHA-256 of every file). Loading verifies the hashes.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from retread.errors import RetreadError
 from retread.skills.io import atomic_path, sha256_file, write_json_atomic
 from retread.skills.samples import SampleSet
 
+ADAPTED, PARTIAL = "adapted", "partial"  # the folders of converged and of unconverged adaptations
 ARTIFACTS = ("model.zip", "origin.npz", "result.npz", "episodes.npz", "config.yml")
 VERSIONED = ("retread", "robosuite", "mujoco", "stable-baselines3", "torch", "gymnasium", "numpy", "gtpyhop")
 
@@ -95,8 +100,25 @@ class ZooEntry:
 
 
 def entry_dir(root: Path, option: str, variant: str | None = None) -> Path:
-    """Where ``option`` (or its adapted ``variant``) lives in the zoo at ``root``."""
-    return root / option if variant is None else root / "adapted" / variant
+    """Where ``option`` (or its adapted ``variant``) lives in the zoo at ``root``; an adaptation in neither folder
+    is looked for under ``adapted/``."""
+    if variant is None:
+        return root / option
+    for folder in (ADAPTED, PARTIAL):
+        if (root / folder / variant / "manifest.json").exists():
+            return root / folder / variant
+    return root / ADAPTED / variant
+
+
+def adapted_dir(root: Path, variant: str, converged: bool) -> Path:
+    """Where an adaptation is published: under ``adapted/`` if it converged, else under ``partial/``."""
+    return root / (ADAPTED if converged else PARTIAL) / variant
+
+
+def adapted_manifests(root: Path) -> list[Path]:
+    """The ``manifest.json`` of every adaptation in the zoo at ``root``, converged or not, by name."""
+    return sorted((m for folder in (ADAPTED, PARTIAL) for m in (Path(root) / folder).glob("*/manifest.json")),
+                  key=lambda m: m.parent.name)
 
 
 def locate_entry(root: Path, option: str, variant: str | None, domain: str) -> Path:
@@ -105,7 +127,7 @@ def locate_entry(root: Path, option: str, variant: str | None, domain: str) -> P
     if not (path / "manifest.json").exists():
         if variant is None:
             raise RetreadError(f"no trained option {option!r} in {root}; train it with `retread train {option} --domain {domain}`")
-        raise RetreadError(f"no adapted option {variant!r} in {root / 'adapted'}; make it with `retread adapt UPSTREAM "
+        raise RetreadError(f"no adapted option {variant!r} in {root / ADAPTED} or {root / PARTIAL}; make it with `retread adapt UPSTREAM "
                            f"DOWNSTREAM --method METHOD --domain {domain}` (`retread zoo list --domain {domain}` lists the entries)")
     return path
 

@@ -1,8 +1,11 @@
-"""The robosuite scene: a table, a Kinova Gen3 arm, a green cup and a green target marker.
+"""The robosuite scenes: a table and a Kinova Gen3 arm, with a green cup and a target marker or a door.
 
-Built the robosuite way (``TableArena`` + robot + ``CylinderObject`` in a
-``ManipulationTask``, placement through a robosuite placement sampler), paper
-section V.A. The env knows nothing about options; :mod:`.simulator` wraps it.
+:class:`Kinova3TableEnv` is what every Kinova3 scene shares: the table, the
+arm at the same base and home pose, the OSC_POSE controller at 20 Hz, cached
+action limits, no robosuite observables, rewards or done. A scene adds its
+objects: :class:`Kinova3CupEnv` a cup and a target marker (paper section V.A,
+placed through a robosuite placement sampler), :class:`.door_scene.Kinova3DoorEnv`
+robosuite's latched door. The envs know nothing about options; the simulators wrap them.
 
 It imports :mod:`._quiet` first, which silences robosuite's logger before
 robosuite is first imported.
@@ -32,7 +35,7 @@ from retread.domains.kinova3.constants import (
 from robosuite.controllers import load_composite_controller_config
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import TableArena
-from robosuite.models.objects import CylinderObject
+from robosuite.models.objects import CylinderObject, MujocoObject
 from robosuite.models.tasks import ManipulationTask
 from robosuite.robots import ROBOT_CLASS_MAPPING
 from robosuite.robots.fixed_base_robot import FixedBaseRobot
@@ -106,15 +109,13 @@ class CachedLimitsRobot(FixedBaseRobot):
         return self.action_limits[0].shape[0]
 
 
-class Kinova3CupEnv(ManipulationEnv):
-    """Table + Kinova3 (Robotiq 85 gripper, OSC_POSE at 20 Hz) + green cup + green target marker.
+class Kinova3TableEnv(ManipulationEnv):
+    """Table + Kinova3 (Robotiq 85 gripper, OSC_POSE at 20 Hz); a subclass adds its objects (:meth:`_load_objects`).
 
-    ``context`` (-1 empty, 0 none, 1 full) is drawn per reset from :attr:`rng`
-    and sets the cup mass. Robosuite's observables are not created unless
-    ``observables=True`` (they are updated at every 2 ms substep; the simulator
-    reads MuJoCo data directly once per step instead), and the robot's action
-    limits are cached (:class:`CachedLimitsRobot`) unless
-    ``cache_action_limits=False``.
+    Robosuite's observables are not created unless ``observables=True`` (they
+    are updated at every 2 ms substep; the simulators read MuJoCo data directly
+    once per step instead), and the robot's action limits are cached
+    (:class:`CachedLimitsRobot`) unless ``cache_action_limits=False``.
     """
 
     def __init__(
@@ -131,10 +132,6 @@ class Kinova3CupEnv(ManipulationEnv):
         self.table_offset = np.array(TABLE_OFFSET, dtype=np.float64)
         self.use_observables = observables
         self.cache_action_limits = cache_action_limits
-        self.context = 0
-        self._cup_unit_inertia = None
-        self.cup = None
-        self.target = None
         self.placement_initializer = None
         defaults = dict(
             env_configuration="default",
@@ -171,6 +168,10 @@ class Kinova3CupEnv(ManipulationEnv):
             self.robots[idx] = cls(robot_type=name, idn=idx, **config)
             self.robots[idx].load_model()
 
+    def _load_objects(self) -> list[MujocoObject]:
+        """The scene's objects (and its placement initializer, if it uses one)."""
+        raise NotImplementedError
+
     def _load_model(self):
         super()._load_model()
         robot = self.robots[0]
@@ -180,7 +181,49 @@ class Kinova3CupEnv(ManipulationEnv):
             table_full_size=self.table_full_size, table_friction=TABLE_FRICTION, table_offset=self.table_offset
         )
         arena.set_origin([0, 0, 0])
+        self.model = ManipulationTask(
+            mujoco_arena=arena,
+            mujoco_robots=[r.robot_model for r in self.robots],
+            mujoco_objects=self._load_objects(),
+        )
 
+    def _setup_references(self):
+        super()._setup_references()
+        self.table_top_id = self.sim.model.site_name2id("table_top")
+
+    def _setup_observables(self):
+        observables = super()._setup_observables() if self.use_observables else OrderedDict()
+        return observables
+
+    # --- robosuite task hooks ------------------------------------------------
+
+    def reward(self, action=None):
+        return 0.0  # rewards come from the option's task, not from robosuite
+
+    def _check_success(self):
+        return False
+
+    def visualize(self, vis_settings):
+        pass  # no renderer: skip robosuite's site recolouring
+
+
+class Kinova3CupEnv(Kinova3TableEnv):
+    """The table scene with a green cup and a green target marker.
+
+    ``context`` (-1 empty, 0 none, 1 full) is drawn per reset from :attr:`rng`
+    and sets the cup mass.
+    """
+
+    def __init__(self, *args, **kwargs):
+        self.context = 0
+        self._cup_unit_inertia = None
+        self.cup = None
+        self.target = None
+        super().__init__(*args, **kwargs)
+
+    # --- model ---------------------------------------------------------------
+
+    def _load_objects(self) -> list[MujocoObject]:
         self.cup = CylinderObject(
             name="cup",
             size=[CUP_RADIUS, CUP_HALF_HEIGHT],
@@ -207,11 +250,7 @@ class Kinova3CupEnv(ManipulationEnv):
             z_offset=0.0,
             rng=self.rng,
         )
-        self.model = ManipulationTask(
-            mujoco_arena=arena,
-            mujoco_robots=[r.robot_model for r in self.robots],
-            mujoco_objects=[self.cup, self.target],
-        )
+        return [self.cup, self.target]
 
     def _setup_references(self):
         super()._setup_references()
@@ -219,11 +258,6 @@ class Kinova3CupEnv(ManipulationEnv):
         self.target_body_id = self.sim.model.body_name2id(self.target.root_body)
         self.cup_qpos_addr = self.sim.model.get_joint_qpos_addr(self.cup.joints[0])
         self.cup_qvel_addr = self.sim.model.get_joint_qvel_addr(self.cup.joints[0])
-        self.table_top_id = self.sim.model.site_name2id("table_top")
-
-    def _setup_observables(self):
-        observables = super()._setup_observables() if self.use_observables else OrderedDict()
-        return observables
 
     # --- reset ---------------------------------------------------------------
 
@@ -255,14 +289,3 @@ class Kinova3CupEnv(ManipulationEnv):
         target[2] = self.table_offset[2] + TARGET_HALF_HEIGHT
         self.set_target(target)
         self.set_context(CONTEXTS[int(self.rng.integers(len(CONTEXTS)))])
-
-    # --- robosuite task hooks ------------------------------------------------
-
-    def reward(self, action=None):
-        return 0.0  # rewards come from the option's task, not from robosuite
-
-    def _check_success(self):
-        return False
-
-    def visualize(self, vis_settings):
-        pass  # no renderer: skip robosuite's site recolouring

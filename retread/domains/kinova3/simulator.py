@@ -1,11 +1,15 @@
-"""The Kinova3 cup scene as a :class:`~retread.domains.base.Simulator`.
+"""The Kinova3 scenes as :class:`~retread.domains.base.Simulator` s: the shared arm, and the cup scene.
 
-One :class:`~.scene.Kinova3CupEnv` (robosuite) per simulator. The simulator
-reads MuJoCo data directly for observations, features and constraint checks
-(robosuite's observables are off), saves and restores the *complete* state --
-MuJoCo integration state plus the robosuite controller state that
-``sim.get_state()`` misses (robosuite issue #417) -- and offers the teleport
-primitives the stagers use (:meth:`set_arm_pose`, :meth:`set_cup_pose`, ...).
+:class:`Kinova3Base` is what every Kinova3 scene shares: one robosuite env
+(a :class:`~.scene.Kinova3TableEnv`) per simulator, read directly from MuJoCo
+data for observations, features and constraint checks (robosuite's
+observables are off); the *complete* state -- MuJoCo integration state, the
+scene's model-side settings, and the robosuite controller state that
+``sim.get_state()`` misses (robosuite issue #417) -- saved and restored; the
+observation layout; the contact analysis (grasp, collision); IK and the
+teleport primitives the stagers use (:meth:`~Kinova3Base.solve_ik`,
+:meth:`~Kinova3Base.finish_staging`, ...). :class:`Kinova3Simulator` is the
+cup scene; :mod:`.door_simulator` the door scene.
 
 Derived data (positions, contacts) is recomputed with ``mj_forward`` after
 every step and every restore, so features are a function of the saved state
@@ -26,7 +30,6 @@ from retread.domains.base import Simulator
 from retread.domains.kinova3 import _quiet  # noqa: F401  (before robosuite)
 from retread.domains.kinova3.constants import (
     CONTEXTS,
-    CUP_HALF_HEIGHT,
     EE_DOWN_QUAT,
     FINGER_CLOSED_Q,
     FINGER_OPEN_Q,
@@ -44,7 +47,7 @@ _HEADER = ("magic", "version", "nq", "nv", "na", "nu", "nmocap", "model_crc", "p
 _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # time, qpos, qvel, act, warmstart, ctrl, applied forces, mocap, ...
 
 # geom categories for the collision check
-_OTHER, _ARM, _GRIPPER, _CUP, _TABLE = 0, 1, 2, 3, 4
+_OTHER, _ARM, _GRIPPER, _OBJECT, _TABLE = 0, 1, 2, 3, 4  # _OBJECT: what the fingers may hold
 
 _BLAS_LIMITED = False
 #: relative vectors in the observation are in decimetres (metres x 10)
@@ -75,24 +78,35 @@ def _canonical(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return -q if float(np.dot(q, ref)) < 0.0 else q
 
 
-class Kinova3Simulator(Simulator):
-    """Kinova Gen3 + Robotiq 85, OSC_POSE at 20 Hz, a cup and a target on a table.
+class Kinova3Base(Simulator):
+    """Kinova Gen3 + Robotiq 85, OSC_POSE at 20 Hz, over a table; a subclass adds the scene's objects.
 
     Actions: 7-D in [-1, 1] -- OSC delta position (x, y, z; 5 cm per step at
     1.0), delta orientation (axis-angle; 0.1 rad per step at 1.0), and the
     gripper (> 0 closes, < 0 opens, by 0.2 of its range per step).
+
+    Observation (the same layout in every scene, so one policy runs in any of them): arm joint sin/cos,
+    joint vel, ee pos, ee quat (wxyz), finger qpos, finger qvel, table top xyz, the scene's *target*,
+    *object* and *context* (cup scene: target marker, cup, cup context -- paper V.A), then, as robosuite's
+    own tasks do (gripper_to_cube_pos), the relative vectors every option steers by: grip site to object,
+    object to target, in decimetres (REL_SCALE) so they span about the same range as the rest.
+
+    A subclass provides :attr:`env_class`, :meth:`_setup_scene` (its bodies and the geoms the fingers may
+    hold, :attr:`object_geoms`), :meth:`_scene_features` and the model-side settings of its state.
     """
 
-    layout = LAYOUT
+    env_class: type
+    #: how many values the scene's model-side settings add to the state (after the MuJoCo state)
+    scene_state_size: int
 
     def __init__(self, seed: int | None = None, *, limit_threads: bool = False, **env_kwargs):
         if limit_threads:
             limit_blas_threads()
-        self.env = Kinova3CupEnv(seed=seed, **env_kwargs)
+        self.env = self.env_class(seed=seed, **env_kwargs)
         self._setup()
         self._dirty = True
         self._cache: dict[str, np.ndarray] = {}
-        self._held_grasp = None  # calibrated lazily by the cup-in-hand stagers
+        self._held_grasp = None  # calibrated lazily by the object-in-hand stagers
         self.env.reset()
         self._after_change()
 
@@ -112,18 +126,11 @@ class Kinova3Simulator(Simulator):
         # finger_joint and right_outer_knuckle_joint: the two actuated knuckles
         self.knuckle_qpos = self.grip_qpos[[0, 3]]
         self.site_id = int(robot.eef_site_id["right"])
-        self.cup_body = int(env.cup_body_id)
-        self.target_body = int(env.target_body_id)
         self.table_site = int(env.table_top_id)
-        self.cup_qpos = np.arange(env.cup_qpos_addr[0], env.cup_qpos_addr[1])
-        self.cup_qvel = np.arange(env.cup_qvel_addr[0], env.cup_qvel_addr[1])
         self.arm_joint_ids = np.array([m.jnt_qposadr.tolist().index(a) for a in self.arm_qpos])
         self.arm_limited = m.jnt_limited[self.arm_joint_ids].astype(bool)
         self.arm_range = m.jnt_range[self.arm_joint_ids].copy()
         self.arm_home = np.array(robot.init_qpos, dtype=np.float64)
-
-        def gid(name):
-            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
 
         cat = np.zeros(m.ngeom, dtype=np.int8)
         arm_bodies = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in robot.robot_model.bodies}
@@ -134,37 +141,39 @@ class Kinova3Simulator(Simulator):
                 cat[g] = _GRIPPER
             elif body in arm_bodies:
                 cat[g] = _ARM
-        self.cup_geoms = np.array([gid(n) for n in env.cup.contact_geoms], dtype=np.intp)
-        cat[self.cup_geoms] = _CUP
-        cat[gid("table_collision")] = _TABLE
+        self._setup_scene()
+        cat[self.object_geoms] = _OBJECT
+        cat[self.geom_id("table_collision")] = _TABLE
         self.geom_cat = cat
         pads = self.gripper_model.important_geoms
         self.left_pad = np.zeros(m.ngeom, dtype=bool)
-        self.left_pad[[gid(n) for n in pads["left_fingerpad"]]] = True
+        self.left_pad[[self.geom_id(n) for n in pads["left_fingerpad"]]] = True
         self.right_pad = np.zeros(m.ngeom, dtype=bool)
-        self.right_pad[[gid(n) for n in pads["right_fingerpad"]]] = True
-        self.is_cup = np.zeros(m.ngeom, dtype=bool)
-        self.is_cup[self.cup_geoms] = True
+        self.right_pad[[self.geom_id(n) for n in pads["right_fingerpad"]]] = True
+        self.is_object = np.zeros(m.ngeom, dtype=bool)
+        self.is_object[self.object_geoms] = True
 
         self._mj_state_size = mujoco.mj_stateSize(m, _MJ_STATE)
         self._model_crc = float(
             zlib.crc32(bytes(m.names) + np.array([m.nq, m.nv, m.na, m.nu, m.nbody, m.ngeom, m.njnt]).tobytes())
         )
-        self._payload = self._mj_state_size + 1 + 3 + 3 + 9 + 7 + 6 + 6 + 1 + 2 + 2 + 1
+        self._payload = self._mj_state_size + self.scene_state_size + 3 + 9 + 7 + 6 + 6 + 1 + 2 + 2 + 1
         self._dims = np.array([m.nq, m.nv, m.na, m.nu, m.nmocap], dtype=np.float64)
 
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(7,), dtype=np.float32)
         self._action_low = self.action_space.low.astype(np.float64)
         self._action_high = self.action_space.high.astype(np.float64)
-        # observation: arm joint sin/cos, joint vel, ee pos, ee quat (wxyz), finger qpos, finger qvel,
-        # table top xyz, target xyz, cup xyz, cup context -- paper V.A; then, as robosuite's own tasks do
-        # (gripper_to_cube_pos), the relative vectors every option steers by: grip site to cup, cup to
-        # target, in decimetres (REL_SCALE) so they span about the same range as the rest
         bounds = [(14, 1.0), (7, 50.0), (3, 5.0), (4, 1.0), (6, np.pi), (6, 100.0), (9, 5.0), (1, 1.0), (6, 30.0)]
         high = np.concatenate([np.full(n, b) for n, b in bounds]).astype(np.float32)
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float32)
         self._obs_high = high
-        self._tipped_cos = {c: float(np.cos(np.radians(TIPPED_DEG[c]))) for c in CONTEXTS}
+
+    def geom_id(self, name: str) -> int:
+        return mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_GEOM, name)
+
+    def _setup_scene(self) -> None:
+        """The scene's references; must set :attr:`object_geoms`, the geoms the fingers may touch and hold."""
+        raise NotImplementedError
 
     @property
     def arm_controller(self):
@@ -200,10 +209,6 @@ class Kinova3Simulator(Simulator):
         self._refresh()
         return self._cache["violations"]
 
-    @property
-    def context(self) -> int:
-        return int(self.env.context)
-
     def close(self) -> None:
         self.env.close()
 
@@ -216,18 +221,13 @@ class Kinova3Simulator(Simulator):
     def _refresh(self) -> None:
         if not self._dirty:
             return
-        m, d = self.m, self.d
+        d = self.d
         ee_pos = d.site_xpos[self.site_id].copy()
         ee_quat = np.empty(4)
         mujoco.mju_mat2Quat(ee_quat, d.site_xmat[self.site_id])
         ee_quat = _canonical(ee_quat, EE_DOWN_QUAT)
         knuckle = float(np.mean(d.qpos[self.knuckle_qpos]))
         opening = min(max((FINGER_CLOSED_Q - knuckle) / (FINGER_CLOSED_Q - FINGER_OPEN_Q), 0.0), 1.0)
-        cup_pos = d.xpos[self.cup_body].copy()
-        cup_quat = d.xquat[self.cup_body].copy()
-        if cup_quat[0] < 0:
-            cup_quat = -cup_quat
-        target = d.xpos[self.target_body]
         table = d.site_xpos[self.table_site]
 
         ncon = d.ncon
@@ -236,40 +236,21 @@ class Kinova3Simulator(Simulator):
         if ncon:
             pairs = d.contact.geom[:ncon]
             g1, g2 = pairs[:, 0], pairs[:, 1]
-            cup1, cup2 = self.is_cup[g1], self.is_cup[g2]
-            left = (self.left_pad[g1] & cup2) | (self.left_pad[g2] & cup1)
-            right = (self.right_pad[g1] & cup2) | (self.right_pad[g2] & cup1)
+            obj1, obj2 = self.is_object[g1], self.is_object[g2]
+            left = (self.left_pad[g1] & obj2) | (self.left_pad[g2] & obj1)
+            right = (self.right_pad[g1] & obj2) | (self.right_pad[g2] & obj1)
             grasped = bool(left.any() and right.any())
             c1, c2 = self.geom_cat[g1], self.geom_cat[g2]
             robot1 = (c1 == _ARM) | (c1 == _GRIPPER)
             robot2 = (c2 == _ARM) | (c2 == _GRIPPER)
-            allowed = ((c1 == _GRIPPER) & (c2 == _GRIPPER)) | ((c1 == _GRIPPER) & (c2 == _CUP)) | (
-                (c1 == _CUP) & (c2 == _GRIPPER)
+            allowed = ((c1 == _GRIPPER) & (c2 == _GRIPPER)) | ((c1 == _GRIPPER) & (c2 == _OBJECT)) | (
+                (c1 == _OBJECT) & (c2 == _GRIPPER)
             )
             collision = bool(((robot1 | robot2) & ~allowed).any())
 
-        context = float(self.env.context)
-        features = np.empty(LAYOUT.size)
-        features[0:3] = ee_pos
-        features[3:7] = ee_quat
-        features[7] = opening
-        features[8:11] = cup_pos
-        features[11:15] = cup_quat
-        features[15:18] = target
-        features[18] = context
-        features[19] = 1.0 if grasped else 0.0
-        features[20] = table[2]
-
-        violations = []
+        features, violations, (target, obj, context) = self._scene_features(ee_pos, ee_quat, opening, grasped, table)
         if collision:
-            violations.append("collision")
-        if cup_axis_cos(LAYOUT.view(features)) < self._tipped_cos[int(context)]:
-            violations.append("cup_tipped")
-        dx = abs(cup_pos[0] - table[0]) - TABLE_HALF_X
-        dy = abs(cup_pos[1] - table[1]) - TABLE_HALF_Y
-        if dx > OFF_TABLE_MARGIN or dy > OFF_TABLE_MARGIN or cup_pos[2] < table[2]:
-            violations.append("cup_off_table")
-
+            violations = ["collision", *violations]
         q = d.qpos[self.arm_qpos]
         obs = np.concatenate(
             [
@@ -282,19 +263,19 @@ class Kinova3Simulator(Simulator):
                 d.qvel[self.grip_qvel],
                 table,
                 target,
-                cup_pos,
+                obj,
                 (context,),
-                REL_SCALE * (ee_pos - cup_pos),
-                REL_SCALE * (cup_pos - target),
+                REL_SCALE * (ee_pos - obj),
+                REL_SCALE * (obj - target),
             ]
         ).astype(np.float32)
         np.clip(obs, -self._obs_high, self._obs_high, out=obs)  # only bites if the physics blew up
         self._cache = {"features": features, "violations": tuple(violations), "obs": obs}
         self._dirty = False
 
-    def robosuite_grasp(self) -> bool:
-        """Robosuite's own grasp check (slower; :meth:`features` computes the same from the contact arrays)."""
-        return bool(self.env._check_grasp(gripper=self.gripper_model, object_geoms=self.env.cup))
+    def _scene_features(self, ee_pos, ee_quat, opening, grasped, table) -> tuple[np.ndarray, list[str], tuple]:
+        """(features in :attr:`layout`, the scene's own violations, (target, object, context) for the observation)."""
+        raise NotImplementedError
 
     def contacts(self) -> list[tuple[str, str, float]]:
         """Current contacts as (geom, geom, distance) -- for debugging and tests."""
@@ -303,16 +284,16 @@ class Kinova3Simulator(Simulator):
         pairs, dists = d.contact.geom[: d.ncon], d.contact.dist[: d.ncon]
         return [(name(a), name(b), float(dist)) for (a, b), dist in zip(pairs, dists)]
 
-    def cup_penetration(self) -> float:
-        """Deepest penetration (>= 0) between the cup and anything but the table; 0 if none."""
+    def object_penetration(self) -> float:
+        """Deepest penetration (>= 0) between the held object and anything but the table; 0 if none."""
         d = self.d
         if not d.ncon:
             return 0.0
         pairs = d.contact.geom[: d.ncon]
         dist = d.contact.dist[: d.ncon]
         cat1, cat2 = self.geom_cat[pairs[:, 0]], self.geom_cat[pairs[:, 1]]
-        with_cup = ((cat1 == _CUP) & (cat2 != _TABLE)) | ((cat2 == _CUP) & (cat1 != _TABLE))
-        return float(max(0.0, -dist[with_cup].min())) if with_cup.any() else 0.0
+        with_obj = ((cat1 == _OBJECT) & (cat2 != _TABLE)) | ((cat2 == _OBJECT) & (cat1 != _TABLE))
+        return float(max(0.0, -dist[with_obj].min())) if with_obj.any() else 0.0
 
     # --- state -------------------------------------------------------------------
 
@@ -333,8 +314,7 @@ class Kinova3Simulator(Simulator):
         payload = np.concatenate(
             [
                 mj,
-                [float(self.env.context)],
-                self.m.body_pos[self.target_body],
+                self._scene_state(),
                 np.asarray(osc.goal_pos, dtype=np.float64).reshape(3),
                 np.asarray(osc.goal_ori, dtype=np.float64).reshape(9),
                 np.asarray(osc.initial_joint, dtype=np.float64).reshape(7),
@@ -374,6 +354,13 @@ class Kinova3Simulator(Simulator):
             )
         return state
 
+    def _scene_state(self) -> np.ndarray:
+        """The scene's model-side settings (``scene_state_size`` values): what ``mj_getState`` does not save."""
+        raise NotImplementedError
+
+    def _set_scene_state(self, values: np.ndarray) -> None:
+        raise NotImplementedError
+
     def at_rest(self, state: np.ndarray) -> np.ndarray:
         state = self.check_state(state).copy()
         qvel = len(_HEADER) + 1 + self.m.nq  # the MuJoCo state starts with time, then qpos, then qvel
@@ -384,12 +371,8 @@ class Kinova3Simulator(Simulator):
         state = self.check_state(state)
         p = state[len(_HEADER) :]
         i = self._mj_state_size
-        context = int(p[i])
-        if context not in CONTEXTS:
-            raise ValueError(f"Kinova3 state has cup context {p[i]!r}, expected one of {CONTEXTS}")
-        self.env.set_context(context)
-        self.env.set_target(p[i + 1 : i + 4])
-        i += 4
+        self._set_scene_state(p[i : i + self.scene_state_size])
+        i += self.scene_state_size
         mujoco.mj_setState(self.m, self.d, p[: self._mj_state_size], _MJ_STATE)
         osc = self.arm_controller
         osc.goal_pos = p[i : i + 3].copy()
@@ -484,11 +467,6 @@ class Kinova3Simulator(Simulator):
     def open_gripper(self) -> None:
         self.set_gripper(self.gripper_model.init_qpos, -1.0)
 
-    def set_cup_pose(self, pos, quat) -> None:
-        self.d.qpos[self.cup_qpos[:3]] = np.asarray(pos, dtype=np.float64)
-        self.d.qpos[self.cup_qpos[3:]] = np.asarray(quat, dtype=np.float64)
-        self.d.qvel[self.cup_qvel] = 0.0
-
     def finish_staging(self) -> None:
         """After teleporting: zero velocities and warm start, recompute, re-sync controller goals to the pose."""
         d = self.d
@@ -511,3 +489,71 @@ class Kinova3Simulator(Simulator):
         for _ in range(steps):
             self.env.step(action)
         self._after_change()
+
+
+class Kinova3Simulator(Kinova3Base):
+    """The cup scene: a cup and a target marker on the table (paper V.A)."""
+
+    env_class = Kinova3CupEnv
+    layout = LAYOUT
+    scene_state_size = 4  # cup context, target marker position
+
+    def _setup_scene(self) -> None:
+        env = self.env
+        self.cup_body = int(env.cup_body_id)
+        self.target_body = int(env.target_body_id)
+        self.cup_qpos = np.arange(env.cup_qpos_addr[0], env.cup_qpos_addr[1])
+        self.cup_qvel = np.arange(env.cup_qvel_addr[0], env.cup_qvel_addr[1])
+        self.object_geoms = np.array([self.geom_id(n) for n in env.cup.contact_geoms], dtype=np.intp)
+        self._tipped_cos = {c: float(np.cos(np.radians(TIPPED_DEG[c]))) for c in CONTEXTS}
+
+    @property
+    def context(self) -> int:
+        return int(self.env.context)
+
+    def _scene_features(self, ee_pos, ee_quat, opening, grasped, table):
+        d = self.d
+        cup_pos = d.xpos[self.cup_body].copy()
+        cup_quat = d.xquat[self.cup_body].copy()
+        if cup_quat[0] < 0:
+            cup_quat = -cup_quat
+        target = d.xpos[self.target_body]
+        context = float(self.env.context)
+        features = np.empty(LAYOUT.size)
+        features[0:3] = ee_pos
+        features[3:7] = ee_quat
+        features[7] = opening
+        features[8:11] = cup_pos
+        features[11:15] = cup_quat
+        features[15:18] = target
+        features[18] = context
+        features[19] = 1.0 if grasped else 0.0
+        features[20] = table[2]
+
+        violations = []
+        if cup_axis_cos(LAYOUT.view(features)) < self._tipped_cos[int(context)]:
+            violations.append("cup_tipped")
+        dx = abs(cup_pos[0] - table[0]) - TABLE_HALF_X
+        dy = abs(cup_pos[1] - table[1]) - TABLE_HALF_Y
+        if dx > OFF_TABLE_MARGIN or dy > OFF_TABLE_MARGIN or cup_pos[2] < table[2]:
+            violations.append("cup_off_table")
+        return features, violations, (target, cup_pos, context)
+
+    def robosuite_grasp(self) -> bool:
+        """Robosuite's own grasp check (slower; :meth:`features` computes the same from the contact arrays)."""
+        return bool(self.env._check_grasp(gripper=self.gripper_model, object_geoms=self.env.cup))
+
+    def _scene_state(self) -> np.ndarray:
+        return np.concatenate([[float(self.env.context)], self.m.body_pos[self.target_body]])
+
+    def _set_scene_state(self, values: np.ndarray) -> None:
+        context = int(values[0])
+        if context not in CONTEXTS:
+            raise ValueError(f"Kinova3 state has cup context {values[0]!r}, expected one of {CONTEXTS}")
+        self.env.set_context(context)
+        self.env.set_target(values[1:4])
+
+    def set_cup_pose(self, pos, quat) -> None:
+        self.d.qpos[self.cup_qpos[:3]] = np.asarray(pos, dtype=np.float64)
+        self.d.qpos[self.cup_qpos[3:]] = np.asarray(quat, dtype=np.float64)
+        self.d.qvel[self.cup_qvel] = 0.0

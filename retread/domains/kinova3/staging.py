@@ -1,4 +1,4 @@
-"""Start states for each option: the origin stagers and the broader probe stagers.
+"""Start states for each option of the cup scene, and the staging blocks every Kinova3 scene shares.
 
 An *origin stager* is the start distribution an independent trainer of that
 option would pick (paper: each option trained on its own); a *probe stager*
@@ -11,6 +11,9 @@ joint is put between them, and one control step with the gripper closing lets
 the contacts settle. The controller goals are then re-synced to the pose so the
 arm does not jump. A sampled pose whose open fingers would cut into the cup, or
 that collides, is redrawn inside the stager.
+
+The rotations, :func:`stage_open_hand` and :func:`redraw` serve every scene
+(:mod:`.door_staging` builds on them).
 """
 
 from __future__ import annotations
@@ -32,7 +35,8 @@ from retread.domains.kinova3.constants import (
     TABLE_OFFSET,
 )
 from retread.domains.kinova3.options import LAYOUT, SPECS
-from retread.domains.kinova3.simulator import Kinova3Simulator
+from retread.domains.kinova3.simulator import Kinova3Base, Kinova3Simulator
+from retread.skills.option import OptionSpec
 
 HOLD_SETTLE_STEPS = 1
 CALIBRATION_STEPS = 14
@@ -71,17 +75,17 @@ def gripper_down(yaw: float = 0.0, tilt: float = 0.0, tilt_dir: float = 0.0) -> 
     return mat
 
 
-def _tilt(rng, max_deg: float) -> tuple[float, float]:
+def sample_tilt(rng, max_deg: float) -> tuple[float, float]:
     return float(np.radians(max_deg) * np.sqrt(rng.uniform())), float(rng.uniform(-np.pi, np.pi))
 
 
-def _disk(rng, radius: float) -> np.ndarray:
+def sample_disk(rng, radius: float) -> np.ndarray:
     r = radius * np.sqrt(rng.uniform())
     a = rng.uniform(-np.pi, np.pi)
     return np.array([r * np.cos(a), r * np.sin(a)])
 
 
-def _table_z(sim: Kinova3Simulator) -> float:
+def table_top_z(sim: Kinova3Base) -> float:
     return float(sim.d.site_xpos[sim.table_site][2])
 
 
@@ -96,14 +100,12 @@ def _target_xy(sim: Kinova3Simulator) -> np.ndarray:
 # --- building blocks -------------------------------------------------------------
 
 
-def stage_open_hand(sim: Kinova3Simulator, ee_pos, ee_mat) -> bool:
-    """Arm at (ee_pos, ee_mat) by IK, gripper fully open, the cup left where it is."""
-    cup = sim.d.qpos[sim.cup_qpos].copy()
+def stage_open_hand(sim: Kinova3Base, ee_pos, ee_mat) -> bool:
+    """Arm at (ee_pos, ee_mat) by IK, gripper fully open, the scene's objects left where they are."""
     _, ok = sim.solve_ik(ee_pos, ee_mat)
     sim.open_gripper()
-    sim.set_cup_pose(cup[:3], cup[3:])
     sim.finish_staging()
-    return ok and sim.cup_penetration() < 1e-4 and not sim.violations()
+    return ok and sim.object_penetration() < 1e-4 and not sim.violations()
 
 
 def held_grasp(sim: Kinova3Simulator) -> dict:
@@ -117,7 +119,7 @@ def held_grasp(sim: Kinova3Simulator) -> dict:
     saved, saved_rng = sim.get_state(), sim.env.rng
     sim.new_scene(np.random.default_rng(0))
     sim.env.set_context(0)
-    table_z = _table_z(sim)
+    table_z = table_top_z(sim)
     cup_pos = np.array([*(TABLE_OFFSET[:2]), table_z + CUP_HALF_HEIGHT + 1e-4])
     sim.set_cup_pose(cup_pos, (1.0, 0.0, 0.0, 0.0))
     ok = stage_open_hand(sim, cup_pos, EE_DOWN_MAT)
@@ -152,15 +154,14 @@ def stage_holding(sim: Kinova3Simulator, cup_pos, ee_mat, *, settle: int = HOLD_
     return ok
 
 
-def _redraw(sim, option: str, draw: Callable[[], bool]) -> None:
-    """Call ``draw`` until it stages a clean state inside ``option``'s INIT.
+def redraw(sim: Kinova3Base, spec: OptionSpec, draw: Callable[[], bool]) -> None:
+    """Call ``draw`` until it stages a clean state inside ``spec``'s INIT.
 
     After :data:`MAX_REDRAWS` it gives up and leaves the last draw: OptionEnv
     checks INIT itself and starts a fresh scene.
     """
-    init = SPECS[option].init
     for _ in range(MAX_REDRAWS):
-        if draw() and bool(init(LAYOUT.view(sim.features()))) and not sim.violations():
+        if draw() and bool(spec.init(sim.layout.view(sim.features()))) and not sim.violations():
             return
 
 
@@ -175,7 +176,7 @@ def reach_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 
 def reach_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Open gripper anywhere over the table: 8-35 cm up, yaw +-90 deg, tilted up to 30 deg."""
-    table_z = _table_z(sim)
+    table_z = table_top_z(sim)
     cup_xy = _cup_xy(sim)
 
     def draw():
@@ -183,9 +184,9 @@ def reach_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
         z = table_z + rng.uniform(0.08, 0.35)
         if np.linalg.norm(xy - cup_xy) < 0.09 and z < table_z + 2 * CUP_HALF_HEIGHT + 0.06:
             return False  # would start inside or on top of the cup
-        return stage_open_hand(sim, [*xy, z], gripper_down(rng.uniform(-np.pi / 2, np.pi / 2), *_tilt(rng, 30.0)))
+        return stage_open_hand(sim, [*xy, z], gripper_down(rng.uniform(-np.pi / 2, np.pi / 2), *sample_tilt(rng, 30.0)))
 
-    _redraw(sim, "reach", draw)
+    redraw(sim, SPECS["reach"], draw)
 
 
 # --- grasp -------------------------------------------------------------------------
@@ -193,26 +194,26 @@ def reach_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 
 def _grasp_pose(sim, rng, xy_radius, dz_range, max_tilt_deg, yaw_range):
     cup = sim.d.xpos[sim.cup_body].copy()
-    pos = cup + np.array([*_disk(rng, xy_radius), rng.uniform(*dz_range)])
-    return pos, gripper_down(rng.uniform(-yaw_range, yaw_range), *_tilt(rng, max_tilt_deg))
+    pos = cup + np.array([*sample_disk(rng, xy_radius), rng.uniform(*dz_range)])
+    return pos, gripper_down(rng.uniform(-yaw_range, yaw_range), *sample_tilt(rng, max_tilt_deg))
 
 
 def grasp_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Open gripper straight over the cup at grasp height: xy within 6 mm, 0-1 cm high, yaw +-0.15 rad."""
-    _redraw(sim, "grasp", lambda: stage_open_hand(sim, *_grasp_pose(sim, rng, 0.006, (0.0, 0.01), 3.0, 0.15)))
+    redraw(sim, SPECS["grasp"], lambda: stage_open_hand(sim, *_grasp_pose(sim, rng, 0.006, (0.0, 0.01), 3.0, 0.15)))
 
 
 def grasp_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Anywhere in ``near``: xy within 1.8 cm, +-1.3 cm in height, yaw +-90 deg, tilted up to 20 deg."""
     xy, dz = 0.9 * NEAR_XY, 0.9 * NEAR_Z
-    _redraw(sim, "grasp", lambda: stage_open_hand(sim, *_grasp_pose(sim, rng, xy, (-dz, dz), 20.0, np.pi / 2)))
+    redraw(sim, SPECS["grasp"], lambda: stage_open_hand(sim, *_grasp_pose(sim, rng, xy, (-dz, dz), 20.0, np.pi / 2)))
 
 
 # --- cup in hand ---------------------------------------------------------------------
 
 
 def _hold_at(sim, cup_xy, height, yaw, tilt=(0.0, 0.0)) -> bool:
-    table_z = _table_z(sim)
+    table_z = table_top_z(sim)
     cup_pos = np.array([cup_xy[0], cup_xy[1], table_z + CUP_HALF_HEIGHT + height])
     stage_holding(sim, cup_pos, gripper_down(yaw, *tilt))
     f = sim.features()
@@ -222,7 +223,7 @@ def _hold_at(sim, cup_xy, height, yaw, tilt=(0.0, 0.0)) -> bool:
 def lift_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Cup where the scene put it, standing on the table, grasped top-down (yaw +-0.15 rad)."""
     cup_xy = _cup_xy(sim)
-    _redraw(sim, "lift", lambda: _hold_at(sim, cup_xy, 5e-4, rng.uniform(-0.15, 0.15)))
+    redraw(sim, SPECS["lift"], lambda: _hold_at(sim, cup_xy, 5e-4, rng.uniform(-0.15, 0.15)))
 
 
 def lift_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
@@ -231,17 +232,17 @@ def lift_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     def draw():
         xy = np.array([rng.uniform(*PLACEMENT_X), rng.uniform(*PLACEMENT_Y)]) + np.asarray(TABLE_OFFSET[:2])
         height = 5e-4 if rng.uniform() < 0.3 else rng.uniform(0.0, 0.08)
-        tilt = _tilt(rng, 10.0) if height > 0.01 else (0.0, 0.0)
+        tilt = sample_tilt(rng, 10.0) if height > 0.01 else (0.0, 0.0)
         return _hold_at(sim, xy, height, rng.uniform(-np.pi / 2, np.pi / 2), tilt)
 
-    _redraw(sim, "lift", draw)
+    redraw(sim, SPECS["lift"], draw)
 
 
 def carry_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Cup held straight above where the scene put it, bottom 12 +- 1 cm above the table."""
     cup_xy = _cup_xy(sim)
     yaw = lambda: rng.uniform(-0.15, 0.15)  # noqa: E731
-    _redraw(sim, "carry", lambda: _hold_at(sim, cup_xy + _disk(rng, 0.01), rng.uniform(0.11, 0.13), yaw()))
+    redraw(sim, SPECS["carry"], lambda: _hold_at(sim, cup_xy + sample_disk(rng, 0.01), rng.uniform(0.11, 0.13), yaw()))
 
 
 def carry_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
@@ -250,17 +251,17 @@ def carry_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     def draw():
         xy = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.3, 0.3)]) + np.asarray(TABLE_OFFSET[:2])
         return _hold_at(
-            sim, xy, rng.uniform(LIFT_HEIGHT + 0.01, 0.30), rng.uniform(-np.pi / 2, np.pi / 2), _tilt(rng, 10.0)
+            sim, xy, rng.uniform(LIFT_HEIGHT + 0.01, 0.30), rng.uniform(-np.pi / 2, np.pi / 2), sample_tilt(rng, 10.0)
         )
 
-    _redraw(sim, "carry", draw)
+    redraw(sim, SPECS["carry"], draw)
 
 
 def place_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Cup held over the target (within 1.5 cm), bottom 12 +- 1 cm above the table."""
     target_xy = _target_xy(sim)
     yaw = lambda: rng.uniform(-0.15, 0.15)  # noqa: E731
-    _redraw(sim, "place", lambda: _hold_at(sim, target_xy + _disk(rng, 0.015), rng.uniform(0.11, 0.13), yaw()))
+    redraw(sim, SPECS["place"], lambda: _hold_at(sim, target_xy + sample_disk(rng, 0.015), rng.uniform(0.11, 0.13), yaw()))
 
 
 def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
@@ -275,13 +276,13 @@ def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     def draw():
         return _hold_at(
             sim,
-            target_xy + _disk(rng, CARRY_XY - 0.005),
+            target_xy + sample_disk(rng, CARRY_XY - 0.005),
             rng.uniform(LIFT_HEIGHT + 0.01, 0.36),
             rng.uniform(-np.pi / 2, np.pi / 2),
-            _tilt(rng, 30.0),
+            sample_tilt(rng, 30.0),
         )
 
-    _redraw(sim, "place", draw)
+    redraw(sim, SPECS["place"], draw)
 
 
 ORIGIN_STAGERS = {

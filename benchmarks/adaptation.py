@@ -2,9 +2,10 @@
 
 With ``--run`` it first adapts every requested pair with every requested method
 (cached adaptations in the zoo are reused, interrupted ones resume), then it
-reports what the domain's zoo holds under ``adapted/``: per pair and method the
-env samples spent, whether the run converged, the measured pair success before
-and after with 95 % intervals, and each method's samples relative to the
+reports every adaptation the domain's zoo holds (``adapted/``, and ``partial/``
+for those that did not converge): per pair and method the env samples spent,
+whether the run converged, the measured pair success before and after with
+95 % intervals, and each method's samples relative to the
 paper's Origin on the same pair. The paper's "training samples" figure is
 written as a bar chart PNG (+ CSV) beside the table.
 
@@ -28,6 +29,7 @@ from retread.domains import get_domain
 from retread.errors import RunInUseError
 from retread.planning.figures import training_samples_bars
 from retread.planning.predict import DEFAULT_DOMAIN
+from retread.skills.zoo import adapted_manifests
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -40,7 +42,7 @@ def _interval(measured: dict | None) -> str:
 
 def adapted_rows(library: Library) -> list[dict]:
     rows = []
-    for file in sorted((library.root / "adapted").glob("*/manifest.json")):
+    for file in adapted_manifests(library.root):
         m = json.loads(file.read_text())
         if "after" not in m:
             continue  # interrupted before it was measured

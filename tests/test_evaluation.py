@@ -239,8 +239,8 @@ def test_adapted_variant_starts_from_its_origin_set(tmp_path, monkeypatch):
     kw = {"chain": ("carry", "place"), "variants": ["rm-centroid"], "budget": 400, "sets": 1, "log": lambda _: None}
     first = run(zoo, tmp_path / "a.sqlite", train_missing=True, **kw)
     variant = "carry__rm-centroid__carry-place"
-    manifest_path = zoo / "adapted" / variant / "manifest.json"
-    assert manifest_path.exists()  # trained because it was missing
+    manifest_path = zoo / "partial" / variant / "manifest.json"
+    assert manifest_path.exists()  # trained because it was missing; not converged, so published under partial/
     assert first.models["rm-centroid"]["carry"]["variant"] is None  # not converged: never used
     manifest = json.loads(manifest_path.read_text())
     manifest_path.write_text(json.dumps({**manifest, "converged": True}))  # pretend it converged

@@ -86,8 +86,7 @@ BUDGET = 150_000
 def test_shipped_repair_raises_pair_success_by_30_points(library, measured, method, upstream, downstream):
     adapter = get_adapter(method)
     variant = adapter.variant(upstream, downstream)
-    manifest = ZOO / "adapted" / variant / "manifest.json"
-    if not manifest.exists():
+    if not library.has(adapter.retrained(upstream, downstream), variant):
         pytest.skip(f"not shipped yet: retread adapt {upstream} {downstream} --method {method} --budget {BUDGET} --domain {DOMAIN}")
     adaptation = adapter.adapt(library, upstream, downstream, BUDGET, measure_episodes=0)
     assert adaptation.cached  # the shipped adaptation is reused, never retrained by a test

@@ -18,6 +18,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from retread.errors import RetreadError
+from retread.skills.zoo import adapted_manifests
 
 CSV_SUFFIX = ".csv"
 MAX_ARROWS = 120  # orientation arrows per set: more only hides the points
@@ -89,9 +90,9 @@ def success_bars(report, path: Path) -> Path:
 # --- Fig. 10 -------------------------------------------------------------------------
 
 
-def _manifests(root: Path) -> list[dict]:
+def _manifests(files: list[Path]) -> list[dict]:
     out = []
-    for file in sorted(Path(root).glob("*/manifest.json")):
+    for file in files:
         try:
             out.append(json.loads(file.read_text()))
         except json.JSONDecodeError:
@@ -107,12 +108,12 @@ def training_samples_bars(library, path: Path) -> Path:
     png, table = _paths(path)
     root = Path(library.root)
     rows = []
-    for m in _manifests(root):
+    for m in _manifests(sorted(root.glob("*/manifest.json"))):
         if m.get("kind", "independent") == "independent":
             samples = m.get("samples_to_convergence") or m.get("steps")
             rows.append({"kind": "independent", "pair": m.get("option", m.get("name")), "method": "independent",
                          "retrained": m.get("option"), "samples": samples, "converged": bool(m.get("converged"))})
-    for m in _manifests(root / "adapted"):
+    for m in _manifests(adapted_manifests(root)):
         converged = bool(m.get("converged"))
         samples = m.get("samples_to_convergence") if converged and m.get("samples_to_convergence") else m.get("steps")
         rows.append({"kind": "adapted", "pair": pair_label(library, m), "method": m.get("method", "?"),

@@ -8,8 +8,9 @@ from pathlib import Path
 
 from retread.composability.sets import OptionRecord
 from retread.domains import get_domain
-from retread.domains.base import Domain
+from retread.domains.base import Domain, OptionEnv
 from retread.errors import RetreadError
+from retread.skills.checkpoint import check_spaces
 from retread.skills.option import Option, SB3Policy
 from retread.skills.zoo import ZooEntry, entry_dir, list_entries, locate_entry, read_entry
 
@@ -71,6 +72,42 @@ class Library:
 
     def entries(self) -> list[ZooEntry]:
         return list_entries(self.root)
+
+
+@dataclass(kw_only=True)
+class ZooOption(Option):
+    """A trained option from the zoo (:func:`load_option`): its spec, policy and manifest, no simulator yet."""
+
+    domain: Domain
+    entry: ZooEntry
+
+    def make_env(self, **kwargs) -> OptionEnv:
+        """The option's Gymnasium env, which builds the simulator: started from the option's own origin unless
+        ``start=`` says otherwise (the keywords of :class:`~retread.domains.base.OptionEnv`). Refused if its
+        spaces are not the policy's."""
+        env = self.domain.make_env(self.name, **kwargs)
+        try:
+            check_spaces(self.entry.path / "model.zip", self.policy.model, env.observation_space, env.action_space,
+                         self.entry.regenerate)
+        except RetreadError:
+            env.close()
+            raise
+        return env
+
+
+def load_option(domain: str, option: str, variant: str | None = None) -> ZooOption:
+    """``option`` of ``domain`` as the zoo holds it, or its adapted entry ``variant``.
+
+    Every file of the entry is checked against the SHA-256 its manifest records. Nothing is simulated: the policy
+    keeps the spaces it was trained with, and :meth:`ZooOption.make_env` builds the env when one is wanted.
+    """
+    library = Library.of(domain)
+    entry = library.entry(option, variant)
+    if entry.option != option:
+        raise RetreadError(f"{variant!r} is an adaptation of {entry.option}, not of {option}")
+    model = entry.model()
+    return ZooOption(library.domain.spec(option), SB3Policy(model), model.observation_space, model.action_space,
+                     entry.manifest, domain=library.domain, entry=entry)
 
 
 def _signature(path: Path, entry: ZooEntry) -> tuple:

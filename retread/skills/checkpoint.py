@@ -31,6 +31,18 @@ def save_model(model, path: str | Path) -> Path:
     return path
 
 
+def check_spaces(path: Path, model, observation_space=None, action_space=None, regenerate: str = "") -> None:
+    """Refuse the checkpoint at ``path`` if ``model`` was trained with other spaces than the env's (None: not checked)."""
+    fix = f"; regenerate it with `{regenerate}`" if regenerate else ""
+    for what, saved, expected in (("observation", model.observation_space, observation_space),
+                                  ("action", model.action_space, action_space)):
+        if expected is not None and saved != expected:
+            raise RetreadError(
+                f"checkpoint {path} was trained with {what} space {saved}, but the env has {expected}: "
+                f"it belongs to another domain or version{fix}"
+            )
+
+
 def load_model(path: str | Path, algo: str = "SAC", env=None, *, observation_space=None, action_space=None, regenerate: str = ""):
     """Load a checkpoint; a corrupt file or spaces that differ from the env's are clear errors."""
     path = Path(path)
@@ -42,14 +54,8 @@ def load_model(path: str | Path, algo: str = "SAC", env=None, *, observation_spa
         model = algo_cls.load(path, env=None, device="cpu")
     except (zipfile.BadZipFile, EOFError, KeyError, ValueError, RuntimeError) as exc:
         raise RetreadError(f"checkpoint {path} is corrupt or not a {algo} model ({exc.__class__.__name__}){fix}") from None
-    expected_obs = env.observation_space if env is not None else observation_space
-    expected_act = env.action_space if env is not None else action_space
-    for what, saved, expected in (("observation", model.observation_space, expected_obs), ("action", model.action_space, expected_act)):
-        if expected is not None and saved != expected:
-            raise RetreadError(
-                f"checkpoint {path} was trained with {what} space {saved}, but the env has {expected}: "
-                f"it belongs to another domain or version{fix}"
-            )
+    check_spaces(path, model, env.observation_space if env is not None else observation_space,
+                 env.action_space if env is not None else action_space, regenerate)
     if env is not None:
         model.set_env(env)
     return model

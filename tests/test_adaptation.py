@@ -244,6 +244,24 @@ def test_a_result_repair_is_finished_by_a_downstream_adaptation_chained_from_it_
 
 
 @needs_zoo
+def test_an_unconverged_adaptation_waits_under_partial_and_moves_to_adapted_once_a_resume_converges(tmp_path, tiny,
+                                                                                                     monkeypatch):
+    for option in ("reach", "grasp"):
+        shutil.copytree(SHIPPED / option, tmp_path / "zoo" / option)
+    library = Library.of(DOMAIN, zoo=tmp_path / "zoo")
+    adapter = get_adapter("origin")
+    monkeypatch.setattr(adapters_module, "option_config", lambda *a, **k: tiny_config(*a, **k, success_threshold=2.0))
+    failed = adapter.adapt(library, "reach", "grasp", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    partial = tmp_path / "zoo" / "partial" / failed.variant
+    assert not failed.converged and failed.entry.path == partial and library.entry("grasp", failed.variant).path == partial
+    assert adapter.reusable(library, "reach", "grasp", None, TINY_BUDGET) is not None  # final within its budget
+    monkeypatch.setattr(adapters_module, "option_config", lambda *a, **k: tiny_config(*a, **k, success_threshold=0.0))
+    resumed = adapter.adapt(library, "reach", "grasp", 2 * TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    assert resumed.converged and resumed.samples > TINY_BUDGET  # continued from the run's checkpoint
+    assert resumed.entry.path == tmp_path / "zoo" / "adapted" / failed.variant and not partial.exists()
+
+
+@needs_zoo
 def test_auto_selection_says_why(library):
     from retread.planning.predict import predict
 

@@ -8,14 +8,16 @@ recorded successful end states, one episode per draw. Each episode's start and o
 data the competence model never saw: the table compares the model's mean prediction over those starts
 with the measured success (with its 95 % interval), and how well it ranks them (ROC AUC), for every
 competence metric. ``--at-rest`` adds a row per entry from the same end states with every velocity
-zeroed (does the downstream fail because the upstream ends moving?). Writes the rows as JSON with
-``--json PATH``.
+zeroed (does the downstream fail because the upstream ends moving?). Writes the rows, with the command
+and each row's failure reasons, as JSON with ``--json PATH``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 from collections import Counter
 
 import numpy as np
@@ -72,8 +74,9 @@ def main() -> None:
               + "  failures: " + ", ".join(f"{reason} {n}" for reason, n in failures.most_common()), flush=True)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"domain": args.domain, "pair": [args.upstream, args.downstream], "episodes": args.episodes,
-                       "seed": args.seed, "rows": rows}, f, indent=2)
+            json.dump({"command": shlex.join(["python", "benchmarks/competence.py", *sys.argv[1:]]), "domain": args.domain,
+                       "pair": [args.upstream, args.downstream], "episodes": args.episodes, "seed": args.seed,
+                       "rows": rows}, f, indent=2)
 
 
 if __name__ == "__main__":

@@ -5,13 +5,16 @@
 For each pair: how much of R_i lies in INIT_j (connected), in O_j (the paper's coverage), the competence
 prediction the oracle acts on, and the pair success measured by running the two options from the
 upstream's own origin sampler (the same ``measure_pair`` as ``tests/test_pipeline.py``), with its 95 %
-interval. Then the whole-sequence prediction. Writes the rows as JSON with ``--json PATH``.
+interval. Then the whole-sequence prediction. ``--json PATH`` writes the measurements with the command
+(the predictions' artifact is ``retread predict TASK --domain D --json``: one artifact per command).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 import time
 
 from retread.adaptation.adapters import measure_pair
@@ -35,19 +38,18 @@ def main() -> None:
     for pair in prediction.pairs:
         start = time.perf_counter()
         measured = measure_pair(library, (pair.upstream, None), (pair.downstream, None), args.episodes, seed=args.seed)
-        row = {"pair": f"{pair.upstream}-{pair.downstream}", "verdict": pair.verdict,
-               "connected": pair.estimates["connected"].overlap, "coverage": pair.estimates["coverage"].overlap,
-               "predicted": pair.predicted_success, "measured": measured, "seconds": time.perf_counter() - start}
+        row = {"pair": f"{pair.upstream}-{pair.downstream}", "measured": measured, "seconds": time.perf_counter() - start}
         rows.append(row)
-        print(f"{pair.upstream + ' → ' + pair.downstream:<16} {row['connected']:9.0%} {row['coverage']:9.0%} "
-              f"{row['predicted']:9.1%}   {measured['rate']:.1%} [{measured['low']:.1%}, {measured['high']:.1%}]"
+        print(f"{pair.upstream + ' → ' + pair.downstream:<16} {pair.estimates['connected'].overlap:9.0%} "
+              f"{pair.estimates['coverage'].overlap:9.0%} {pair.predicted_success:9.1%}   "
+              f"{measured['rate']:.1%} [{measured['low']:.1%}, {measured['high']:.1%}]"
               f"  ({pair.verdict}, {row['seconds']:.0f} s)", flush=True)
     sequence = prediction.sequence
     print(f"whole sequence predicted {sequence.success:.1%} [{sequence.low:.1%}, {sequence.high:.1%}]")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"domain": args.domain, "task": args.task, "episodes": args.episodes, "seed": args.seed,
-                       "pairs": rows, "sequence": sequence.to_dict()}, f, indent=2)
+            json.dump({"command": shlex.join(["python", "benchmarks/pairs.py", *sys.argv[1:]]), "domain": args.domain,
+                       "task": args.task, "episodes": args.episodes, "seed": args.seed, "pairs": rows}, f, indent=2)
 
 
 if __name__ == "__main__":

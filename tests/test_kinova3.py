@@ -550,13 +550,18 @@ def test_set_state_rejects_foreign_states(sim):
 
 @pytest.mark.parametrize("option", OPTIONS)
 def test_random_policy_smoke(domain, sim, option):
-    env = domain.make_env(option, sim=sim)
+    """Random actions: observations, rewards and violations stay in range, and every episode ends (a short
+    horizon makes at least two end in 40 steps) with what the trainer records and for a reason it names."""
+    horizon = 15
+    env = domain.make_env(option, sim=sim, horizon=horizon)
     obs, info = env.reset(seed=7)
     assert env.observation_space.contains(obs) and info["init_holds"]
+    env.action_space.seed(7)
     rng = np.random.default_rng(7)
-    ends = 0
+    ends, t = 0, 0
     for _ in range(40):
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        t += 1
         assert env.observation_space.contains(obs)
         assert np.isfinite(reward)
         if info["violation"] is None:
@@ -567,8 +572,13 @@ def test_random_policy_smoke(domain, sim, option):
         assert info["violation"] in (None, "maintenance", "collision", "cup_tipped", "cup_off_table")
         if terminated or truncated:
             ends += 1
-            assert {"start_state", "end_state", "start_features", "steps"} <= set(info)
+            assert {"start_state", "end_state", "start_features", "steps"} <= set(info) and info["steps"] == t
+            assert terminated == (info["is_success"] or info["violation"] is not None)
+            assert truncated == (not terminated and t == horizon)
             env.reset(seed=int(rng.integers(1 << 30)))
+            t = 0
+        assert t < horizon
+    assert ends >= 40 // horizon
 
 
 def test_episode_start_state_restores_to_the_start_features(domain, sim):

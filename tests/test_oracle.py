@@ -6,8 +6,6 @@ Every set here is built directly as a SampleSet in a small layout
 
 from __future__ import annotations
 
-import gc
-
 import numpy as np
 import pytest
 
@@ -559,7 +557,11 @@ def test_pair_is_deterministic(chain):
 # --- the competence cache ----------------------------------------------------------------------------
 
 
-def test_competence_cache_is_not_fooled_by_reused_ids():
+def test_competence_cache_is_keyed_by_the_record_not_its_id():
+    """Records made and dropped one after another, alternately never and always succeeding: each gets its own model.
+
+    CPython reuses a freed object's address, so a cache keyed by ``id()`` that let its records go would hand a new
+    record the model of an old one at the same address; the oracle's holds each record it fitted."""
     rng = np.random.default_rng(18)
     n = 100
     up_ends = cube(rng, n)
@@ -568,20 +570,12 @@ def test_competence_cache_is_not_fooled_by_reused_ids():
     parts = make_record("down", origin=o, result=o, result_success=np.ones(n, bool))
     episodes = {flag: episodes_set(o, np.full(n, flag)) for flag in (False, True)}  # never / always succeeds
     oracle = Oracle(embed, min_samples=2)
-    seen = {}
-    gc.collect()
-    for i in range(200):
+    for i in range(20):
         succeeds = bool(i % 2)
-        # only the OptionRecord itself is allocated per iteration, so CPython readily reuses its address
         down = OptionRecord("down", parts.spec, parts.origin, parts.result, episodes[succeeds])
-        key = id(down)
-        got = oracle.pair(up, down).estimates["competence"].predicted_success
-        if key in seen and seen[key] != succeeds:
-            assert got == (1.0 if succeeds else 0.0)
-            return
-        seen[key] = succeeds
+        assert oracle.pair(up, down).estimates["competence"].predicted_success == (1.0 if succeeds else 0.0), i
+        assert oracle.competence(down) is oracle.competence(down)  # fitted once per record
         del down
-    pytest.skip("no object id was reused in this run; cannot exercise the cache")
 
 
 def test_a_downstream_that_fails_from_its_own_origin_is_never_composable(verdict_records):

@@ -184,9 +184,12 @@ def _pretend_converged(entry, measured_after: float | None = None):
 
 
 @needs_zoo
-def test_an_adaptation_made_without_the_context_is_used_only_when_converged_and_the_upstream_is_not_adapted(library, tiny):
+def test_an_adaptation_made_without_the_context_is_used_only_when_converged_and_the_upstream_is_not_adapted(tmp_path, tiny):
     from retread.planning.predict import predict
 
+    for option in OPTIONS:  # a zoo of its own: no other test's adaptations compete in the choice
+        shutil.copytree(SHIPPED / option, tmp_path / "zoo" / option)
+    library = Library.of(DOMAIN, zoo=tmp_path / "zoo")
     pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream in ("lift", "carry")]
     for p in pairs:
         p.verdict = "not composable"
@@ -194,7 +197,7 @@ def test_an_adaptation_made_without_the_context_is_used_only_when_converged_and_
     _pretend_converged(without.entry)
     # the upstream of carry -> place is not adapted: the converged entry made without the context is chosen, and auto says so
     adapter, why = choose_adapter(library, pairs[1], None, context=(("lift", None),))
-    assert "without the plan's context" in why or adapter.name != "rm-density"
+    assert adapter.name == "rm-density" and "made without the plan's context, lift before it" in why
     only_carry = repair(library, pairs[1:], "rm-density", TINY_BUDGET, train=False, log=lambda _: None)
     assert only_carry.variants == {"carry": "carry__rm-density__carry-place"}
     # once lift -> carry was repaired by a new carry trained from lift's ends, reusing it would undo that: train in context

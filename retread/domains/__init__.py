@@ -67,10 +67,11 @@ def make_option_env(domain: str, option: str, **kwargs):
 
 def _register_builtin() -> None:
     from retread.domains.kinematic import KinematicDomain
-    from retread.domains.kinova3 import Kinova3Domain
+    from retread.domains.kinova3 import Kinova3Domain, Kinova3DoorDomain
 
     _add_domain(KinematicDomain(), "KinematicPickPlace")
     _add_domain(Kinova3Domain(), "Kinova3PickPlace")
+    _add_domain(Kinova3DoorDomain(), "Kinova3Door")
 
 
 _register_builtin()

@@ -1,49 +1,73 @@
-"""Kinova3 pick-and-place (paper section V.A): robosuite/MuJoCo, a cup, a target, five options.
+"""Kinova3 (robosuite/MuJoCo): one arm, two scenes, two domains.
+
+``kinova3`` is pick-and-place (paper section V.A): a cup, a target, five
+options. ``kinova3-door`` is door opening: robosuite's latched door on the
+same table in front of the same arm, options reach, grasp, turn and pull.
+Both scenes share the arm, its controller, the state format and the
+observation layout (:class:`~.simulator.Kinova3Base`), so a policy trained in
+one runs in the other unchanged: the door's lever takes the cup's place.
 
 Importing this package is cheap: the option predicates are pure numpy and
 robosuite/MuJoCo are loaded only when a simulator is built
 (:meth:`Kinova3Domain.make_simulator`). The Gymnasium ids
-``retread/Kinova3PickPlace-{Reach,Grasp,Lift,Carry,Place}-v0`` are registered
-by :mod:`retread.domains`.
+``retread/Kinova3PickPlace-{Reach,Grasp,Lift,Carry,Place}-v0`` and
+``retread/Kinova3Door-{Reach,Grasp,Turn,Pull}-v0`` are registered by
+:mod:`retread.domains`.
 """
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 
 from retread.domains.base import Domain, Stager
+from retread.domains.kinova3 import door_options
 from retread.domains.kinova3.options import LAYOUT, OPTION_NAMES, SPECS, cup_axis_cos
 from retread.domains.kinova3.options import facts as _facts
 from retread.errors import choose
 from retread.skills.option import OptionSpec
 
-__all__ = ["Kinova3Domain"]
+__all__ = ["Kinova3Domain", "Kinova3DoorDomain"]
 
 
-class Kinova3Domain(Domain):
+def hand_embedding(features, obj: str) -> list[np.ndarray]:
+    """The oracle's columns every Kinova3 scene shares: the grip site relative to the object it grasps
+    (cup or lever), the hand's orientation, grip opening and grasp state."""
+    ee, pos = np.atleast_2d(features["ee_pos"]), np.atleast_2d(features[obj])
+    return [ee - pos, np.atleast_2d(features["ee_quat"]), np.atleast_1d(features["gripper"]),
+            np.atleast_1d(features["grasped"])]
+
+
+class _Kinova3Scene(Domain):
+    """What a Kinova3 domain names rather than defines: its simulator class and its staging module
+    (robosuite is imported only when either is first used)."""
+
+    _simulator: str  # "module:Class"
+    _staging: str  # module with ORIGIN_STAGERS and PROBE_STAGERS
+
+    def make_simulator(self, seed: int | None = None):
+        module, cls = self._simulator.split(":")
+        return getattr(importlib.import_module(module), cls)(seed=seed)
+
+    def origin_stagers(self) -> dict[str, Stager]:
+        return importlib.import_module(self._staging).ORIGIN_STAGERS
+
+    def probe_stagers(self) -> dict[str, Stager]:
+        return importlib.import_module(self._staging).PROBE_STAGERS
+
+
+class Kinova3Domain(_Kinova3Scene):
     """Kinova Gen3 arm, green cup, green target; reach -> grasp -> lift -> carry -> place."""
 
     name = "kinova3"
     layout = LAYOUT
     option_names = OPTION_NAMES
-
-    def make_simulator(self, seed: int | None = None):
-        from retread.domains.kinova3.simulator import Kinova3Simulator
-
-        return Kinova3Simulator(seed=seed)
+    _simulator = "retread.domains.kinova3.simulator:Kinova3Simulator"
+    _staging = "retread.domains.kinova3.staging"
 
     def option_specs(self) -> dict[str, OptionSpec]:
         return SPECS
-
-    def origin_stagers(self) -> dict[str, Stager]:
-        from retread.domains.kinova3.staging import ORIGIN_STAGERS  # loads robosuite
-
-        return ORIGIN_STAGERS
-
-    def probe_stagers(self) -> dict[str, Stager]:
-        from retread.domains.kinova3.staging import PROBE_STAGERS  # loads robosuite
-
-        return PROBE_STAGERS
 
     def facts(self, features: np.ndarray) -> dict[str, bool]:
         return _facts(features)
@@ -54,11 +78,10 @@ class Kinova3Domain(Domain):
         Tilt is cos(cup axis, up), not a quaternion component: the cup's w also changes with
         yaw, which place does not care about, so it would blur tilted starts with yawed ones.
         """
-        ee, cup, target = (np.atleast_2d(features[k]) for k in ("ee_pos", "cup_pos", "target_pos"))
+        cup, target = (np.atleast_2d(features[k]) for k in ("cup_pos", "target_pos"))
         table_z = np.atleast_1d(features["table_z"])
         return np.column_stack([
-            ee - cup, np.atleast_2d(features["ee_quat"]), np.atleast_1d(features["gripper"]),
-            np.atleast_1d(features["grasped"]), cup[:, 2] - table_z, (cup - target)[:, :2],
+            *hand_embedding(features, "cup_pos"), cup[:, 2] - table_z, (cup - target)[:, :2],
             np.atleast_1d(cup_axis_cos(features)), np.atleast_1d(features["context"]),
         ])  # fmt: skip
 
@@ -74,3 +97,38 @@ class Kinova3Domain(Domain):
         if option == "place":
             return cup - np.atleast_2d(features["target_pos"]), quat
         return ee - cup, quat
+
+
+class Kinova3DoorDomain(_Kinova3Scene):
+    """Kinova Gen3 arm before robosuite's latched door; reach -> grasp -> turn -> pull.
+
+    reach and grasp are the pick-and-place options with the lever in the cup's place: same names and
+    schemas (the planner's ``open_door`` calls them on the handle), same observation, so the cup's policies
+    load here; their INIT and TERM are the door's (a front grasp of the lever, not a top-down one of a cup).
+    """
+
+    name = "kinova3-door"
+    layout = door_options.LAYOUT
+    option_names = door_options.OPTION_NAMES
+    _simulator = "retread.domains.kinova3.door_simulator:Kinova3DoorSimulator"
+    _staging = "retread.domains.kinova3.door_staging"
+
+    def option_specs(self) -> dict[str, OptionSpec]:
+        return door_options.SPECS
+
+    def facts(self, features: np.ndarray) -> dict[str, bool]:
+        return door_options.facts(features)
+
+    def oracle_embedding(self, features) -> np.ndarray:
+        """The cup scene's hand columns (gripper relative to the lever, orientation, grip state), then the door:
+        lever and hinge angles, and where the door stands (its normal's yaw)."""
+        return np.column_stack([
+            *hand_embedding(features, "handle_pos"), np.atleast_1d(features["latch"]),
+            np.atleast_1d(features["hinge"]), np.atleast_1d(features["door_yaw"]),
+        ])  # fmt: skip
+
+    def start_pose(self, option: str, features) -> tuple[np.ndarray, np.ndarray]:
+        """reach: the absolute hand pose (as the paper); grasp, turn, pull: the hand relative to the lever."""
+        choose("option", option, self.option_names)
+        ee, handle, quat = (np.atleast_2d(features[k]) for k in ("ee_pos", "handle_pos", "ee_quat"))
+        return (ee, quat) if option == "reach" else (ee - handle, quat)

@@ -62,3 +62,36 @@ PLACE_XY = 0.04  # place TERM: cup on the table within this of the target
 PLACE_MAINTAIN_XY = 0.10  # place may not drift further than this from the target
 GRASP_MAINTAIN_XY = 0.04
 GRASP_MAINTAIN_Z = 0.03
+
+# --- door scene --------------------------------------------------------------
+
+#: robosuite's Door task builds its DoorObject with these (hinge frictionloss, hinge damping)
+DOOR_FRICTION = 0.0
+DOOR_DAMPING = 0.1
+#: where the door's root body is placed, relative to the table centre, and its yaw: robosuite's Door
+#: (x -0.13 ... -0.11, y -0.36 ... -0.34 from here, yaw -pi/2 - 0.25 ... -pi/2), widened to +-5 cm, +-3 cm, 0.4 rad
+DOOR_X = (-0.17, -0.07)
+DOOR_Y = (-0.38, -0.32)
+DOOR_YAW = (-np.pi / 2 - 0.3, -np.pi / 2 + 0.1)
+
+#: the grasp point is robosuite's ``handle`` site: this far along the lever from its pivot, and this far
+#: out from the pivot along the door's outward normal (the lever is 15 x 3 x 4 cm, 6.5 cm out of the panel)
+LEVER_RADIUS = 0.125
+LEVER_OUT = 0.10
+#: the lever's pivot is this far from the hinge axis along the panel; the lever points toward the hinge
+HINGE_TO_PIVOT = 0.43
+#: horizontal distance from the hinge axis to the grasp point
+HANDLE_HINGE_RADIUS = float(np.hypot(HINGE_TO_PIVOT - LEVER_RADIUS, LEVER_OUT))
+
+HINGE_OPEN = 0.3  # robosuite's success: hinge_qpos > 0.3 (it stops at 0.4)
+#: the latch tip clears the frame post once the door is open this far, whatever the latch angle (measured)
+HINGE_CLEAR = 0.2
+LATCH_UNLOCKED = 1.25  # the door opens with the lever turned down at least this far (measured: shut up to 1.15)
+LATCH_TURNED = 1.35  # turn TERM: a margin above LATCH_UNLOCKED
+
+# front grasp (gripper pointing into the door, fingers closing across the lever's 4 cm height)
+NEAR_ALONG = 0.015  # reach TERM: grip site within this of the grasp point along the lever
+NEAR_ACROSS = 0.01  # ... across it (its height)
+NEAR_DEPTH = 0.015  # ... and along the door normal
+FRONT_DEG = 20.0  # approach axis within this of the door's inward normal, closing axis within this of the lever's height
+HANDLE_MAINTAIN = 0.03  # grasp may not move the hand further than this from the grasp point on any lever axis

@@ -12,7 +12,7 @@ the contacts settle. The controller goals are then re-synced to the pose so the
 arm does not jump. A sampled pose whose open fingers would cut into the cup, or
 that collides, is redrawn inside the stager.
 
-The rotations, :func:`stage_open_hand` and :func:`redraw` serve every scene
+The rotations, :func:`stage_open_hand`, :func:`calibrated_grasp` and :func:`redraw` serve every scene
 (:mod:`.door_staging` builds on them).
 """
 
@@ -108,36 +108,47 @@ def stage_open_hand(sim: Kinova3Base, ee_pos, ee_mat) -> bool:
     return ok and sim.object_penetration() < 1e-4 and not sim.violations()
 
 
-def held_grasp(sim: Kinova3Simulator) -> dict:
-    """Finger angles and cup offset (grip-site frame) of a real top-down grasp; measured once per simulator.
+def calibrated_grasp(sim: Kinova3Base, what: str, measure: Callable[[], dict]) -> dict:
+    """A real grasp of the scene's object, measured once per simulator by ``measure`` (which stages it and
+    returns its numbers, ``grasped`` among them).
 
-    Measured in a fixed scene (seed 0, cup context "none" at the table centre), so every simulator
-    calibrates the same way whatever it was doing; the caller's scene is restored afterwards.
+    Measured in a fixed scene (seed 0), so every simulator calibrates the same way whatever it was doing;
+    the caller's scene is restored afterwards.
     """
     if sim._held_grasp is not None:
         return sim._held_grasp
     saved, saved_rng = sim.get_state(), sim.env.rng
     sim.new_scene(np.random.default_rng(0))
-    sim.env.set_context(0)
-    table_z = table_top_z(sim)
-    cup_pos = np.array([*(TABLE_OFFSET[:2]), table_z + CUP_HALF_HEIGHT + 1e-4])
-    sim.set_cup_pose(cup_pos, (1.0, 0.0, 0.0, 0.0))
-    ok = stage_open_hand(sim, cup_pos, EE_DOWN_MAT)
-    sim.settle(CALIBRATION_STEPS, gripper=1.0)
-    ee_pos, ee_mat = sim.ee_pose()
-    cup_now = sim.d.xpos[sim.cup_body].copy()
-    grasp = {
-        "gripper_qpos": sim.d.qpos[sim.grip_qpos].copy(),
-        "cup_offset": ee_mat.T @ (cup_now - ee_pos),
-        "grasped": bool(sim.features()[LAYOUT_GRASPED]),
-        "ik_ok": ok,
-    }
+    grasp = measure()
     sim.set_state(saved)
     sim.env.rng = saved_rng
     if not grasp["grasped"]:
-        raise RuntimeError("calibrating the Kinova3 grasp failed: the closed gripper did not hold the cup")
+        raise RuntimeError(f"calibrating the Kinova3 grasp failed: the closed gripper did not hold the {what}")
     sim._held_grasp = grasp
     return grasp
+
+
+def held_grasp(sim: Kinova3Simulator) -> dict:
+    """Finger angles and cup offset (grip-site frame) of a real top-down grasp of the cup, cup context "none",
+    at the table centre (:func:`calibrated_grasp`)."""
+
+    def measure():
+        sim.env.set_context(0)
+        table_z = table_top_z(sim)
+        cup_pos = np.array([*(TABLE_OFFSET[:2]), table_z + CUP_HALF_HEIGHT + 1e-4])
+        sim.set_cup_pose(cup_pos, (1.0, 0.0, 0.0, 0.0))
+        ok = stage_open_hand(sim, cup_pos, EE_DOWN_MAT)
+        sim.settle(CALIBRATION_STEPS, gripper=1.0)
+        ee_pos, ee_mat = sim.ee_pose()
+        cup_now = sim.d.xpos[sim.cup_body].copy()
+        return {
+            "gripper_qpos": sim.d.qpos[sim.grip_qpos].copy(),
+            "cup_offset": ee_mat.T @ (cup_now - ee_pos),
+            "grasped": bool(sim.features()[LAYOUT_GRASPED]),
+            "ik_ok": ok,
+        }
+
+    return calibrated_grasp(sim, "cup", measure)
 
 
 def stage_holding(sim: Kinova3Simulator, cup_pos, ee_mat, *, settle: int = HOLD_SETTLE_STEPS) -> bool:

@@ -1,0 +1,42 @@
+# SB3 hyperparameters for the Kinova3 door domain, one block per option (rl-baselines3-zoo style). The cup
+# scene's settings (kinova3.yml): same arm, controller, observation layout and reward form, and the door scene
+# steps about as fast. Rewards, horizons and TERM are the options' own (retread/domains/kinova3/door_options.py):
+# -tanh(2 d)^2 per step, 10 per metre of progress (30 for turn and pull, whose distances are arcs of a few cm),
+# +1000 at TERM.
+default:
+  algo: SAC
+  total_steps: 300000
+  seed: 0
+  eval_every: 10000
+  eval_episodes: 30
+  confirm_episodes: 200
+  success_threshold: 0.95
+  checkpoint_every: 10000
+  result_episodes: 1000
+  probe_episodes: 500
+  torch_threads: 1
+  algo_kwargs:
+    learning_rate: 0.0003
+    buffer_size: 300000
+    batch_size: 256
+    learning_starts: 5000
+    gamma: 0.97
+    train_freq: 1
+    gradient_steps: 1
+  finetune_kwargs:  # warm starts (origin-finetune): act with the policy from step one, learn gently
+    learning_starts: 0
+    learning_rate: 0.0001
+  policy_kwargs:
+    net_arch: [256, 256]
+
+# from scratch, for the handle (the reuse baseline: the cup's reach and grasp load here as they are)
+reach: {}
+grasp: {}
+# scripted OSC: turn 48-51 steps of its 100, pull 15-19 of 100 (scripts/door_scripted.py); one DOF each, dense
+# arc shaping: budgeted like the cup's lift and carry, which converged in 10k and 40k steps
+turn:
+  total_steps: 100000
+  eval_every: 5000
+pull:
+  total_steps: 100000
+  eval_every: 5000

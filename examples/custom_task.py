@@ -9,7 +9,7 @@
 4. repair the pairs the oracle calls not composable and execute the plan on two worker processes.
 
 (Not "put the cup back where it was": no option sets the cup down anywhere but on the target, and no fact
-says where it started; a new option and a new fact are a new domain, see tests/test_api.py.)
+says where it started; a new option and a new fact make a new domain, as in tests/toy_domain.py.)
 """
 
 import argparse

@@ -17,9 +17,11 @@ MuJoCo load when first used.
 
 Extension points: :func:`register_domain`, :func:`register_option` (an option's symbolic model, for the
 planner), :func:`register_task` (a :class:`TaskSpec`) and :func:`register_adapter`. What a program registers is
-also registered in the worker processes of ``plan_and_execute(..., workers=N)`` and ``evaluate``, wherever the
-registration call is (inside ``if __name__ == "__main__":`` too); what it registers must be defined at the top
-level of a module, as everything a spawn worker receives must be.
+also registered in the worker processes of ``plan_and_execute(..., workers=N)`` and ``evaluate`` (local backend),
+wherever the registration call is, inside ``if __name__ == "__main__":`` too; what it registers must be defined
+at the top level of a module, as everything a spawn worker receives must be. (A script that starts workers keeps
+its work under that guard, as every spawn program does: each worker imports the script.)
+See ``examples/custom_task.py`` (a new task) and ``tests/toy_domain.py`` (a new domain).
 """
 
 from __future__ import annotations

@@ -169,3 +169,12 @@ def test_a_toy_domain_plans_trains_predicts_and_executes(registries, tmp_path, m
     observation, _ = env.reset(seed=1)
     assert press.action_space.contains(np.asarray(press.policy(observation), dtype=np.float32))
     env.close()
+
+
+@pytest.mark.slow
+def test_the_custom_task_example_runs_on_two_workers():
+    run = subprocess.run([sys.executable, str(ROOT / "examples" / "custom_task.py"), "--episodes", "4", "--workers", "2"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "plan: reach(cup) → grasp(cup) → lift(cup) → carry(cup, target)" in run.stdout
+    assert "task success" in run.stdout and "over 4 episodes" in run.stdout

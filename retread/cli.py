@@ -71,10 +71,10 @@ def run_cmd(
     domain: str = DomainOpt,
     method: str = typer.Option("auto", help="repair for pairs judged not composable: auto, none, origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune"),
     budget: int = typer.Option(50_000, help="env steps each missing adaptation may train for (cached ones cost nothing)"),
-    episodes: int = typer.Option(20, min=1),
+    episodes: int = typer.Option(20),
     seed: int = typer.Option(0),
     estimator: str = typer.Option("competence"),
-    workers: Optional[int] = typer.Option(None, min=1, help="worker processes for the episodes (default: every core); the result is the same for any number"),
+    workers: Optional[int] = typer.Option(None, help="worker processes for the episodes (default: every core); the result is the same for any number"),
     as_json: bool = typer.Option(False, "--json"),
 ):
     """Plan → predict → adapt → execute TASK for N episodes; predicted vs measured success."""
@@ -83,9 +83,9 @@ def run_cmd(
     from retread.planning.pool import default_workers
     from retread.planning.run import plan_and_execute
 
-    workers = workers or default_workers()
+    workers = default_workers() if workers is None else workers
 
-    with Progress(console=console, transient=True) as bar:
+    with Progress(console=console, transient=True, disable=not console.is_terminal) as bar:
         job = bar.add_task(f"executing {task}", total=episodes)
         report = plan_and_execute(task, domain, method=method, episodes=episodes, seed=seed, estimator=estimator,
                                   budget=budget, workers=workers, on_episode=lambda e, _: bar.advance(job), log=console.log)
@@ -120,6 +120,7 @@ def train_cmd(
     resume: bool = typer.Option(False, help="continue the checkpoint in --run-dir"),
     run_dir: Optional[Path] = typer.Option(None, help="default: runs/<domain>/<option>-seed<seed>"),
     publish: bool = typer.Option(True, help="copy the finished option into the zoo"),
+    force: bool = typer.Option(False, help="publish even a run that did not converge or measures below the zoo's entry"),
 ):
     """Train OPTION independently from its own origin sampler until it converges."""
     from retread.domains import get_domain
@@ -129,7 +130,7 @@ def train_cmd(
     dom = get_domain(domain)
     choose("option", option, dom.option_names)
     result, entry = train_independent(dom, option, steps=steps, seed=seed, resume=resume, run_dir=run_dir,
-                                      publish_to_zoo=publish, progress=sys.stdout.isatty())
+                                      publish_to_zoo=publish, force=force, progress=sys.stdout.isatty())
     state = "converged" if result.converged else "did NOT converge (budget exhausted; the best policy so far is kept, marked not converged)"
     console.print(f"{option}: {state} after {result.steps} steps; own-origin success {_interval(result.success)}; {result.wall_time:.0f} s")
     if entry:
@@ -140,7 +141,7 @@ def train_cmd(
 def probe_cmd(
     option: str,
     domain: str = DomainOpt,
-    episodes: Optional[int] = typer.Option(None, min=1, help="probe episodes to roll out (default: the YAML's probe_episodes)"),
+    episodes: Optional[int] = typer.Option(None, help="probe episodes to roll out (default: the YAML's probe_episodes)"),
     seed: Optional[int] = typer.Option(None, help="default: the seed the option was trained with"),
     variant: Optional[str] = typer.Option(None, help="an adapted zoo entry of OPTION to re-probe instead"),
 ):
@@ -168,6 +169,7 @@ def adapt_cmd(
                                                    "comma-separated, e.g. reach,grasp,lift: the adapter trains from where "
                                                    "the plan really leaves them"),
     measure_episodes: int = typer.Option(200, help="episodes to measure pair success before and after"),
+    force: bool = typer.Option(False, help="publish even an adaptation that measures below the zoo entry it replaces"),
 ):
     """Adapt the pair UPSTREAM -> DOWNSTREAM with METHOD (cached in the zoo)."""
     from retread.adaptation.adapters import get_adapter, parse_context
@@ -177,7 +179,7 @@ def adapt_cmd(
     library = Library.of(domain)
     context = parse_context(library, after) if after else None
     result = adapter.adapt(library, upstream, downstream, budget, seed=seed, upstream_variant=upstream_variant,
-                           context=context, measure_episodes=measure_episodes, progress=sys.stdout.isatty())
+                           context=context, measure_episodes=measure_episodes, force=force, progress=sys.stdout.isatty())
     state = "converged" if result.converged else "NOT converged (kept as partial, never used as converged)"
     console.print(f"{result.variant}: {state}, {result.samples} samples{' (cached)' if result.cached else ''}")
     for when in ("before", "after"):
@@ -189,14 +191,16 @@ def adapt_cmd(
 def evaluate_option_cmd(
     option: str,
     domain: str = DomainOpt,
-    episodes: int = typer.Option(200, min=1),
+    episodes: int = typer.Option(200),
     seed: int = typer.Option(12345),
 ):
     """Success rate of a zoo option from its own origin sampler, with a 95% interval."""
     from retread.adaptation.library import Library
+    from retread.errors import check_arguments
     from retread.skills.rollout import rollout
     from retread.stats import rate_with_interval
 
+    check_arguments(episodes=episodes, seed=seed)
     library = Library.of(domain)
     loaded = library.option(option)
     env = library.domain.make_env(option)
@@ -210,12 +214,12 @@ def evaluate_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
     variants: str = typer.Option("independent", help="comma-separated: independent, auto (the repair `run --method auto` picks per pair) and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune)"),
-    sets: int = typer.Option(100, min=1, help="sets per sequence (the paper: 100)"),
-    episodes_per_set: int = typer.Option(10, min=1, help="episodes per set (the paper: 10)"),
+    sets: int = typer.Option(100, help="sets per sequence (the paper: 100)"),
+    episodes_per_set: int = typer.Option(10, help="episodes per set (the paper: 10)"),
     seed: int = typer.Option(0),
     ledger: Optional[Path] = typer.Option(None, help="SQLite ledger, resumed if it exists; default runs/<domain>/<task>-eval.sqlite"),
     backend: str = typer.Option("local", help="local (process pool) or ray"),
-    workers: Optional[int] = typer.Option(None, min=1, help="worker processes (default: every core); 1 runs in-process"),
+    workers: Optional[int] = typer.Option(None, help="worker processes (default: every core); 1 runs in-process"),
     address: Optional[str] = typer.Option(None, help="Ray cluster address for --backend ray (default: start a local Ray)"),
     budget: int = typer.Option(50_000, help="env steps a missing adaptation may train for (with --train-missing)"),
     train_missing: bool = typer.Option(False, "--train-missing/--no-train-missing", help="train adaptations the zoo lacks instead of stopping"),
@@ -227,7 +231,7 @@ def evaluate_cmd(
     from retread.planning.evaluation import evaluate
 
     names = [v.strip() for v in variants.split(",") if v.strip()]
-    with Progress(console=console, transient=True) as bar:
+    with Progress(console=console, transient=True, disable=not console.is_terminal) as bar:
         job = bar.add_task(f"evaluating {task}", total=None)
         report = evaluate(task, domain, names, sets=sets, episodes_per_set=episodes_per_set, seed=seed, ledger=ledger,
                           backend=backend, workers=workers, address=address, budget=budget, train_missing=train_missing,
@@ -318,24 +322,33 @@ def zoo_list_cmd(domain: Optional[str] = typer.Option(None, "--domain", "-d")):
     console.print(table)
 
 
+# Typer >= 0.2x parses with its own copy of click (typer._click), older releases with the click package: the
+# exceptions come from whichever module defines the BadParameter typer raises, so both are caught the same way.
+_CLICK = sys.modules[typer.BadParameter.__module__]
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         app(args=argv, standalone_mode=False)
     except RetreadError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(str(exc), 2)
+    except getattr(_CLICK, "NoArgsIsHelpError", ()) as exc:  # a bare group: its help, not an error line
+        exc.show()
+        return exc.exit_code
+    except _CLICK.ClickException as exc:  # a usage error (bad type, unknown option): exit 2, like ours
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
+        return _fail(exc.format_message() + hint, exc.exit_code)
     except typer.Exit as exc:
         return exc.exit_code
-    except Exception as exc:  # click usage errors carry their own exit code
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            return exc.exit_code
-        if isinstance(exc, click.exceptions.Abort):
-            return 1
-        raise
+    except typer.Abort:
+        return _fail("aborted", 1)
     return 0
+
+
+def _fail(message: str, code: int) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -66,7 +66,7 @@ def test_train_checkpoint_resume_and_publish(tmp_path, job):
     domain = get_domain("kinematic")
     assert domain.spec("lift").holds("init", origin.view()).all()
 
-    entry = publish(run, tmp_path / "zoo" / "lift", {"name": "lift", "kind": "independent", "command": "retread train lift"})
+    entry = publish(run, tmp_path / "zoo" / "lift", {"name": "lift", "kind": "independent", "command": "retread train lift"}, force=True)
     loaded = read_entry(entry.path)
     assert loaded.manifest["steps"] == 700 and loaded.manifest["converged"] is False
     assert set(loaded.manifest["files"]) == {"model.zip", "origin.npz", "result.npz", "episodes.npz", "config.yml"}

@@ -44,10 +44,10 @@ from retread.composability.sets import OptionRecord
 from retread.domains.base import Mixture, OwnOrigin, StatePool
 from retread.domains.chain import chain_end_states, measure_chain
 from retread.domains.training import default_run_dir, option_config, option_job
-from retread.errors import RetreadError, choose
+from retread.errors import RetreadError, choose, validated
 from retread.registrations import remember
 from retread.skills.io import exclusive_dir, write_json_atomic, write_npz_atomic
-from retread.skills.training import TrainingJob, TrainResult, train
+from retread.skills.training import TrainingJob, TrainResult, has_checkpoint, train
 from retread.skills.zoo import ZooEntry, adapted_dir, publish, read_entry
 from retread.stats import rate_with_interval
 
@@ -233,11 +233,13 @@ class Adapter(ABC):
             raise RetreadError(f"{self.name} retrains the upstream option itself; it cannot start from the adapted "
                                f"{upstream_variant!r}; pass the options before it with --after instead")
 
+    @validated
     def adapt(self, library: Library, upstream: str, downstream: str, budget: int, *, seed: int = 0,
               upstream_variant: str | None = None, context: Context | None = None, measure_episodes: int = 200,
-              log=print, progress: bool = False) -> Adaptation:
+              force: bool = False, log=print, progress: bool = False) -> Adaptation:
         """Adapt the pair; ``upstream_variant`` is an adapted upstream to chain from (downstream methods),
-        ``context`` the options run before the upstream in the plan."""
+        ``context`` the options run before the upstream in the plan; ``force`` publishes even a run that
+        measures below the zoo entry it replaces."""
         domain = library.domain
         self.check_chain(upstream_variant)
         ctx = AdaptContext(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
@@ -268,14 +270,13 @@ class Adapter(ABC):
             log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
             result = TrainResult.from_run(run_dir)
             if result is None or not (result.converged or result.steps >= budget):  # else: finished, not yet published
-                result = train(self.job(ctx), config, run_dir, resume=(run_dir / "checkpoint" / "state.json").exists(),
-                               progress=progress, log=log)
+                result = train(self.job(ctx), config, run_dir, resume=has_checkpoint(run_dir), progress=progress, log=log)
             entry = publish(run_dir, adapted_dir(library.root, variant, result.converged), {
                 "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
                 "upstream_variant": upstream_variant, "context": [list(c) for c in context] if context else None,
                 "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant, context),
                 "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context),
-            })
+            }, force=force)
             earlier = adapted_dir(library.root, variant, not result.converged)  # published there before this resume
             if earlier.exists():
                 shutil.rmtree(earlier)

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from retread.domains.base import BroadInit, Domain, OptionTask, OwnOrigin, StartDistribution
-from retread.errors import RetreadError
+from retread.errors import RetreadError, validated
 from retread.skills.config import TrainConfig, resolve
 from retread.skills.io import exclusive_dir
 from retread.skills.option import SB3Policy
@@ -50,6 +50,7 @@ def command_line() -> str:
     return " ".join(shlex.quote(a) for a in ["retread", *sys.argv[1:]]) if sys.argv else "retread"
 
 
+@validated(unchecked=("domain",))
 def train_independent(
     domain: Domain,
     option: str,
@@ -59,10 +60,14 @@ def train_independent(
     resume: bool = False,
     run_dir: Path | None = None,
     publish_to_zoo: bool = True,
+    force: bool = False,
     progress: bool = True,
     log=print,
 ) -> tuple[TrainResult, ZooEntry | None]:
-    """Train ``option`` from its own origin stager (the paper's independent training)."""
+    """Train ``option`` from its own origin stager (the paper's independent training).
+
+    Publishing refuses a run that did not converge or measures below the zoo's entry unless ``force``.
+    """
     config = option_config(domain, option, total_steps=steps, seed=seed)
     run_dir = run_dir or default_run_dir(domain, option, config.seed)
     result = train(option_job(domain, option), config, run_dir, resume=resume, progress=progress, log=log)
@@ -72,10 +77,12 @@ def train_independent(
             run_dir,
             domain.zoo_dir / option,
             {"name": option, "kind": "independent", "command": f"retread train {option} --domain {domain.name} --seed {config.seed} --steps {config.total_steps}"},
+            force=force,
         )
     return result, entry
 
 
+@validated(unchecked=("domain",))
 def reprobe(domain: Domain, option: str, episodes: int | None = None, *, variant: str | None = None,
             seed: int | None = None, zoo: Path | None = None) -> tuple[ZooEntry, SampleSet]:
     """Re-roll a zoo option's probe episodes from the domain's current probe stager; the policy is unchanged.

@@ -28,6 +28,8 @@ one (variant, start, set); the driver is the only ledger writer.
 from __future__ import annotations
 
 import csv
+import functools
+import io
 import json
 import sqlite3
 from concurrent.futures import FIRST_COMPLETED, wait
@@ -40,10 +42,11 @@ import numpy as np
 
 from retread.adaptation.adapters import ADAPTERS
 from retread.adaptation.library import Library
-from retread.errors import RetreadError, choose
+from retread.errors import RetreadError, choose, validated
 from retread.planning import htn
 from retread.planning.pool import default_workers, spawn_pool
 from retread.planning.predict import DEFAULT_DOMAIN, initial_facts, make_oracle
+from retread.skills.io import write_bytes_atomic
 from retread.stats import wilson_interval
 
 SCHEMA_VERSION = 1
@@ -277,22 +280,64 @@ CREATE TABLE IF NOT EXISTS episodes (
 """
 
 
+LOCK_TIMEOUT_S = 5.0  # how long a write waits for another process writing the same ledger
+_META_KEYS = ("domain", "task", "plan", "episodes_per_set")  # what a report reads from the meta table
+
+
+def _ledger_problem(path: Path, exc: Exception) -> str:
+    """sqlite3's error on ``path`` as what went wrong and the fix."""
+    text = str(exc)
+    if "locked" in text or "busy" in text:
+        return f"ledger {path} is locked by another process (another `retread evaluate` writing it?); wait for it or pass another --ledger"
+    if "not a database" in text or "malformed" in text:
+        return f"{path} is not an evaluation ledger (corrupt, or another kind of file); move it away or pass another --ledger"
+    if isinstance(exc, sqlite3.OperationalError) and any(w in text for w in ("readonly", "unable to open", "disk I/O", "permission")):
+        return f"cannot write ledger {path} ({text}); make the file and its folder writable or pass another --ledger"
+    return (f"{path} does not have this retread's ledger schema ({exc.__class__.__name__}: {text}): refused, not mixed; "
+            "evaluate into a new ledger path (--ledger NEW.sqlite)")
+
+
+def _translated(method):
+    """A ledger method whose SQLite (and stored-JSON) errors come out as one line naming the ledger and the fix."""
+    @functools.wraps(method)
+    def translated(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except (sqlite3.Error, json.JSONDecodeError) as exc:
+            raise RetreadError(_ledger_problem(self.path, exc)) from None
+    return translated
+
+
 class Ledger:
     """One SQLite file, one row per episode; the evaluation's only writer is the driver process."""
 
-    def __init__(self, path: Path, meta: Mapping[str, object] | None = None):
-        """Open (creating if needed). With ``meta``, refuse a ledger whose stored meta differs."""
+    def __init__(self, path: Path, meta: Mapping[str, object] | None = None, *, create_folder: bool = False):
+        """Open (with ``meta``: for writing, creating it if needed, and refusing one whose stored meta differs;
+        without: read-only). ``create_folder`` makes a missing folder (for the default path; a path the user
+        gave is taken as given)."""
         self.path = Path(path)
         if meta is None and not self.path.exists():
             raise RetreadError(f"no evaluation ledger at {self.path}; write one with `retread evaluate`")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(self.path)
+        if self.path.is_dir():
+            raise RetreadError(f"{self.path} is a folder, not an evaluation ledger; pass a file path (--ledger FOLDER/NAME.sqlite)")
+        if not self.path.parent.is_dir():
+            if not create_folder:
+                raise RetreadError(f"the folder of ledger {self.path} does not exist; create it or pass another --ledger")
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._connect(meta is None)
         try:
             self._open(meta)
         except BaseException:
             self.db.close()
             raise
 
+    @_translated
+    def _connect(self, read_only: bool) -> None:
+        # read-only for reports (plot, load_report): reading a ledger never changes it
+        target = f"{self.path.resolve().as_uri()}?mode=ro" if read_only else str(self.path)
+        self.db = sqlite3.connect(target, uri=read_only, timeout=LOCK_TIMEOUT_S)
+
+    @_translated
     def _open(self, meta):
         tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if tables and "meta" not in tables:
@@ -306,7 +351,7 @@ class Ledger:
             self.db.executemany("INSERT INTO meta VALUES (?, ?)", [(k, json.dumps(v)) for k, v in stored.items()])
             self.db.commit()
         self.meta = {k: json.loads(v) for k, v in self.db.execute("SELECT key, value FROM meta")}
-        if self.meta.get("schema_version") != SCHEMA_VERSION:
+        if self.meta.get("schema_version") != SCHEMA_VERSION or not all(k in self.meta for k in _META_KEYS):
             raise RetreadError(f"{self.path} has ledger schema version {self.meta.get('schema_version')!r}, this retread "
                                f"writes version {SCHEMA_VERSION}: refused, not mixed; evaluate into a new ledger path (--ledger)")
         if meta is None:
@@ -319,6 +364,7 @@ class Ledger:
                     "refused, not mixed; evaluate into a new ledger path (--ledger NEW.sqlite)"
                 )
 
+    @_translated
     def check_models(self, variant: str, models: Mapping) -> None:
         """Refuse if rows of ``variant`` were measured with other zoo models than ``models``."""
         want = json.loads(json.dumps(models))
@@ -333,9 +379,11 @@ class Ledger:
                     "refused, not mixed; evaluate into a new ledger path (--ledger NEW.sqlite)"
                 )
 
+    @_translated
     def keys(self, variant: str) -> set[tuple[str, int, int]]:
         return {tuple(r) for r in self.db.execute("SELECT start, set_index, episode FROM episodes WHERE variant = ?", (variant,))}
 
+    @_translated
     def write(self, rows: Iterable[dict], models: Mapping) -> int:
         """Insert one set's rows (keys already present are kept, never doubled) and commit; returns rows added."""
         encoded = json.dumps(models, sort_keys=True)
@@ -348,6 +396,7 @@ class Ledger:
         self.db.commit()
         return self.db.total_changes - before
 
+    @_translated
     def rows(self, variants: Sequence[str] | None = None) -> list[dict]:
         query = "SELECT variant, start, set_index, episode, seed, outcome, total_steps, models FROM episodes"
         args: tuple = ()
@@ -359,6 +408,7 @@ class Ledger:
                  "total_steps": t, "models": json.loads(m)}
                 for v, s, i, e, seed, o, t, m in self.db.execute(query, args)]
 
+    @_translated
     def count(self) -> int:
         return self.db.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
 
@@ -433,12 +483,15 @@ class EvaluationReport:
 
     def to_csv(self, path: Path) -> Path:
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         rows = self.rows()
-        with path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["variant", "sequence"])
-            writer.writeheader()
-            writer.writerows(rows)
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=list(rows[0]) if rows else ["variant", "sequence"])
+        writer.writeheader()
+        writer.writerows(rows)
+        try:
+            write_bytes_atomic(path, text.getvalue().encode())
+        except OSError as exc:
+            raise RetreadError(f"cannot write {path} ({exc.strerror or exc}); pass another --csv path") from None
         return path
 
     def __str__(self) -> str:
@@ -545,6 +598,7 @@ def _run_ray(tasks: list[SetTask], workers: int, address: str | None, on_result:
 # --- the entry point ---------------------------------------------------------------
 
 
+@validated
 def evaluate(
     task: str = "pick_place",
     domain: str = DEFAULT_DOMAIN,
@@ -573,18 +627,19 @@ def evaluate(
     import time
 
     choose("backend", backend, BACKENDS)
+    if isinstance(variants, str) or not isinstance(variants, Sequence):
+        raise RetreadError(f"variants must be a list of names, e.g. ['independent', 'origin']; got {variants!r}")
     variants = list(dict.fromkeys(variants))
     if not variants:
         raise RetreadError("no variant to evaluate; pass e.g. --variants independent,origin")
     for variant in variants:
         choose("variant", variant, variant_names())
-    if sets < 1 or episodes_per_set < 1:
-        raise RetreadError(f"need at least one set of one episode (got {sets} sets of {episodes_per_set})")
-    workers = max(1, int(workers if workers is not None else default_workers()))
+    workers = workers if workers is not None else default_workers()
     library = Library.of(domain, zoo=zoo)
     plan = _plan(task, chain)
     labels = start_labels(plan)
-    ledger = Path(ledger) if ledger is not None else Path("runs") / library.domain.name / f"{task}-eval.sqlite"
+    default_ledger = ledger is None
+    ledger = Path("runs") / library.domain.name / f"{task}-eval.sqlite" if default_ledger else Path(ledger)
 
     pairs = None
     models: dict[str, dict] = {}
@@ -597,7 +652,7 @@ def evaluate(
 
     meta = {"domain": library.domain.name, "task": task, "plan": plan, "seed": int(seed), "episodes_per_set": int(episodes_per_set)}
     t0 = time.perf_counter()
-    with Ledger(ledger, meta) as book:
+    with Ledger(ledger, meta, create_folder=default_ledger) as book:
         tasks = []
         for variant in variants:
             book.check_models(variant, models[variant])

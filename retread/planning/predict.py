@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from retread.composability.oracle import Oracle, PairPrediction, SequencePrediction
 from retread.planning import htn
 from retread.adaptation.library import Library
+from retread.errors import RetreadError, validated
 
 #: the robot (robosuite + MuJoCo); ``kinematic`` is the fast numpy domain for tests and quick demos
 DEFAULT_DOMAIN = "kinova3"
@@ -48,6 +49,7 @@ def make_oracle(library: Library, *, estimator: str = "competence", threshold: f
     return Oracle(domain.oracle_embedding, pose=domain.start_pose, estimator=estimator, threshold=threshold, seed=seed)
 
 
+@validated
 def predict(
     task: str,
     domain: str = DEFAULT_DOMAIN,
@@ -62,6 +64,8 @@ def predict(
     ``variants`` maps an option name to an adapted zoo entry to use instead of
     the independent one.
     """
+    if variants is not None and not isinstance(variants, dict):
+        raise RetreadError(f"variants must map option names to adapted zoo entries, got {variants!r}")
     plan = htn.plan(task, initial_facts(task))
     library = Library.of(domain)
     oracle = make_oracle(library, estimator=estimator, threshold=threshold, seed=seed)  # bad input fails first

@@ -9,7 +9,7 @@ import numpy as np
 
 from retread.adaptation.library import Library
 from retread.adaptation.selection import Repair, method_names, repair
-from retread.errors import choose
+from retread.errors import choose, validated
 from retread.planning.executor import EpisodeReport, Executor
 from retread.planning.pool import spawn_pool
 from retread.planning.predict import DEFAULT_DOMAIN, TaskPrediction, predict
@@ -80,6 +80,7 @@ def _run_episodes(domain: str, zoo, task: str, variants: dict, max_replans: int,
         executor.close()
 
 
+@validated
 def plan_and_execute(
     task: str = "pick_place",
     domain: str = DEFAULT_DOMAIN,

@@ -1,19 +1,37 @@
 """Hyperparameters: one YAML per domain, keyed by option, with a ``default:`` block.
 
 rl-baselines3-zoo style. ``resolve`` merges ``default`` with the option's block
-(option keys win, nested dicts merged) and validates the keys, so a typo is an
-error rather than a silently ignored setting. The resolved dict is saved next
-to every checkpoint.
+(option keys win, nested dicts merged) and validates the keys and values, so a
+typo is an error rather than a silently ignored setting; the keys inside
+``algo_kwargs``/``policy_kwargs``/``finetune_kwargs`` are checked against SB3's
+signatures when a run starts (:meth:`TrainConfig.check_kwargs`; predict-only
+never imports SB3). The resolved dict is saved next to every checkpoint.
 """
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import ClassVar
 
 import yaml
 
-from retread.errors import RetreadError, did_you_mean
+from retread.errors import MAX_EPISODES, MAX_SEED, MAX_STEPS, RetreadError, did_you_mean, finite, whole
+
+# the settings a warm start applies on top of algo_kwargs (see TrainConfig.finetune_kwargs)
+FINETUNED = ("learning_starts", "learning_rate")
+# SB3 constructor arguments the trainer sets itself: in algo_kwargs they would collide with its own
+_SET_BY_TRAINER = {"self", "policy", "env", "seed", "verbose", "device", "tensorboard_log", "policy_kwargs", "_init_setup_model"}
+_SET_BY_ALGORITHM = {"self", "observation_space", "action_space", "lr_schedule"}
+# range of every scalar setting
+_RANGES = {
+    "total_steps": (whole, 1, MAX_STEPS), "seed": (whole, 0, MAX_SEED), "eval_every": (whole, 1, MAX_STEPS),
+    "eval_episodes": (whole, 1, MAX_EPISODES), "confirm_episodes": (whole, 1, MAX_EPISODES),
+    "success_threshold": (finite, 0.0, 1.0), "checkpoint_every": (whole, 1, MAX_STEPS),
+    "result_episodes": (whole, 1, MAX_EPISODES), "probe_episodes": (whole, 0, MAX_EPISODES),
+    "torch_threads": (whole, 1, 1024), "n_envs": (whole, 1, 1024), "reward_scale": (finite, 1e-9, 1e9),
+}
 
 
 @dataclass
@@ -38,6 +56,7 @@ class TrainConfig:
     # on top of algo_kwargs when the run warm-starts from a trained policy (origin-finetune): a random
     # warm-up and the from-scratch learning rate were measured to wreck a good policy within 4 000 steps
     finetune_kwargs: dict = field(default_factory=dict)
+    source: ClassVar[str] = "hyperparameters"  # where the settings came from, for errors (set by from_dict)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -45,10 +64,32 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: dict, source: str = "config") -> "TrainConfig":
         known = {f.name for f in fields(cls)}
-        for key in data:
+        for key, value in data.items():
             if key not in known:
                 raise RetreadError(f"{source}: {did_you_mean('setting', key, known)}")
-        return cls(**data)
+            if key in _RANGES:
+                check, low, high = _RANGES[key]
+                check(f"{source}: {key}", value, low, high)
+            elif not isinstance(value, str if key == "algo" else dict):  # the *_kwargs are mappings
+                raise RetreadError(f"{source}: {key} must be {'a name' if key == 'algo' else 'a mapping of settings'}, got {value!r}")
+        config = cls(**data)
+        config.source = source
+        return config
+
+    def check_kwargs(self) -> None:
+        """Every key inside algo_kwargs, policy_kwargs and finetune_kwargs must be one SB3 (or the warm start) takes."""
+        from retread.skills.checkpoint import algorithm
+
+        algo = algorithm(self.algo)
+        valid = {
+            "algo_kwargs": set(inspect.signature(algo).parameters) - _SET_BY_TRAINER,
+            "policy_kwargs": set(inspect.signature(algo.policy_aliases["MlpPolicy"]).parameters) - _SET_BY_ALGORITHM,
+            "finetune_kwargs": set(FINETUNED),
+        }
+        for block, names in valid.items():
+            for key in getattr(self, block):
+                if key not in names:
+                    raise RetreadError(f"{self.source}: {block}: {did_you_mean(f'{self.algo} setting', key, names)}")
 
 
 def _merge(base: dict, override: dict) -> dict:

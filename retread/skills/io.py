@@ -7,6 +7,7 @@ import fcntl
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Iterator
@@ -31,6 +32,57 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _beside(path: Path, role: str) -> Path:
+    return path.with_name(f".{path.name}.{role}")
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield an empty staging folder beside ``path``; on success it replaces ``path`` whole.
+
+    Readers find the old folder or the new one, never a mix of the two. The swap is two renames
+    (``path`` aside, the staging folder in); a crash between them leaves the old folder aside, whole,
+    and :func:`recover_dir` puts it back. The caller holds the folder's parent exclusively.
+    """
+    path = Path(path)
+    staging, old = _beside(path, "new"), _beside(path, "old")
+    recover_dir(path)
+    staging.mkdir(parents=True)
+    try:
+        yield staging
+        for file in staging.rglob("*"):
+            if file.is_file():
+                _fsync(file)
+        _fsync(staging)
+        if path.exists():
+            os.replace(path, old)
+        os.replace(staging, path)
+        _fsync(path.parent)
+        shutil.rmtree(old, ignore_errors=True)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def recover_dir(path: str | os.PathLike) -> None:
+    """Undo what a crash left of an :func:`atomic_dir` swap: the old folder comes back if nothing replaced it."""
+    path = Path(path)
+    old = _beside(path, "old")
+    if old.exists():
+        if path.exists():  # the crash came after the swap, before the clean-up
+            shutil.rmtree(old)
+        else:
+            os.replace(old, path)
+    shutil.rmtree(_beside(path, "new"), ignore_errors=True)  # a crash before the swap: half written
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:

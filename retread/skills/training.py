@@ -10,10 +10,18 @@ competence model).
 Run directory::
 
     config.yml            resolved hyperparameters
-    checkpoint/           model.zip, replay.pkl, state.json, origin.npz (every checkpoint_every steps)
+    checkpoint/           every checkpoint_every steps, one unit swapped in whole (io.atomic_dir): model.zip,
+                          replay.pkl, origin.npz, episode.npz (how each env's episode in progress came about),
+                          state.json and manifest.json (SHA-256 of the parts, checked on load)
     best/model.zip        best evaluated policy
     tb/                   TensorBoard logs
     model.zip origin.npz result.npz episodes.npz report.json   (when finished)
+
+A checkpoint is taken between two SB3 updates, and a resume replays each env's
+episode in progress, so a run killed at any point and resumed trains exactly as
+if it had not stopped. A checkpoint without replay.pkl (committed to git, carried
+between machines) resumes the policy, optimisers, step count, RNG state and
+origin set, but an empty replay buffer: the run goes on, not as it would have.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+import gymnasium as gym
 import numpy as np
 import yaml
 
@@ -33,7 +42,8 @@ from retread.errors import RetreadError
 from retread.skills.checkpoint import algorithm, load_model, save_model
 from retread.skills.config import TrainConfig
 from retread.skills.features import FeatureLayout
-from retread.skills.io import atomic_path, exclusive_dir, sha256_file, write_bytes_atomic, write_json_atomic
+from retread.skills.io import (atomic_dir, exclusive_dir, recover_dir, sha256_file, write_bytes_atomic, write_json_atomic,
+                               write_npz_atomic)
 from retread.skills.option import SB3Policy
 from retread.skills.rollout import episodes_set, merge_sets, rollout, success_rate
 from retread.skills.samples import SampleSet
@@ -41,6 +51,9 @@ from retread.stats import rate_with_interval
 
 
 PROBE_SEED_OFFSET = 40_000  # apart from the eval (+10k), confirmation (+20k) and result (+30k) episode seeds
+CHECKPOINT_PARTS = ("model.zip", "replay.pkl", "origin.npz", "episode.npz", "state.json")
+# parts a checkpoint travels without (git keeps neither): the resume is then not exact, and says so
+TRAVELS_WITHOUT = ("replay.pkl", "episode.npz")
 
 
 @dataclass
@@ -111,17 +124,87 @@ class _Recorder:
         return float(np.mean(recent)) if recent else 0.0
 
 
+class _EpisodeTape(gym.Wrapper):
+    """How the env's current episode came about: its generator before the reset, the reset's seed and every
+    action since. Replayed into a fresh env, it re-creates the episode in progress exactly (the envs are
+    deterministic given their generator), which SB3's ``set_env`` would otherwise drop."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.rng, self.seed, self.actions = None, None, []
+
+    def reset(self, *, seed=None, options=None):
+        self.rng, self.seed, self.actions = self.env.unwrapped.rng_state(), seed, []
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        self.actions.append(np.array(action, dtype=np.float64))  # a copy: SB3 reuses its action buffer
+        return self.env.step(action)
+
+    def save(self) -> tuple[dict, np.ndarray]:
+        return {"rng": self.rng, "seed": self.seed}, np.array(self.actions).reshape(len(self.actions), *self.action_space.shape)
+
+    def replay(self, start: dict, actions: np.ndarray):
+        """Re-run the recorded episode; returns the observation it is at."""
+        self.env.unwrapped.set_rng_state(start["rng"])
+        observation, _ = self.reset(seed=start["seed"])
+        for action in actions:
+            observation, *_ = self.step(action)
+        return observation
+
+
+def _save_tapes(path: Path, envs) -> None:
+    starts, actions = zip(*(env.save() for env in envs))
+    write_npz_atomic(path, starts=np.array(json.dumps(starts)), **{f"actions{i}": a for i, a in enumerate(actions)})
+
+
+def _load_tapes(path: Path) -> list[tuple[dict, np.ndarray]]:
+    with np.load(path) as data:
+        starts = json.loads(str(data["starts"]))
+        return [(start, data[f"actions{i}"]) for i, start in enumerate(starts)]
+
+
+def has_checkpoint(run_dir: Path) -> bool:
+    """Does ``run_dir`` hold a checkpoint (after undoing what a crash mid-swap left)?"""
+    recover_dir(Path(run_dir) / "checkpoint")
+    return (Path(run_dir) / "checkpoint" / "state.json").exists()
+
+
+def read_checkpoint(folder: Path) -> dict:
+    """The state of the checkpoint in ``folder``, once its manifest vouches for every part present."""
+    fix = f"delete {folder} to train the run from the start, or restore it with `git checkout -- {folder}`"
+    try:
+        state = json.loads((folder / "state.json").read_text())
+        manifest = json.loads((folder / "manifest.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RetreadError(f"checkpoint {folder} is unreadable ({exc.__class__.__name__}); {fix}") from None
+    for name, digest in manifest.get("files", {}).items():
+        file = folder / name
+        if not file.exists() and name in TRAVELS_WITHOUT:
+            continue
+        if not file.exists() or sha256_file(file) != digest:
+            problem = "is missing" if not file.exists() else "does not match its SHA-256 in manifest.json"
+            raise RetreadError(f"checkpoint {folder}: {name} {problem} (a save was interrupted or a part replaced); {fix}")
+    if manifest.get("steps") != state.get("steps"):
+        raise RetreadError(f"checkpoint {folder} mixes two saves (state.json at step {state.get('steps')}, "
+                           f"manifest.json at {manifest.get('steps')}); {fix}")
+    return state
+
+
 def _make_callback(trainer: "_Trainer"):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class RetreadCallback(BaseCallback):
-        """Records episode starts, evaluates for convergence, checkpoints (SB3 ``_on_step`` hook)."""
+        """Records episode starts and evaluates for convergence after each step; checkpoints between updates."""
 
         def _on_step(self) -> bool:
             for done, info in zip(self.locals["dones"], self.locals["infos"]):
                 if done:
                     trainer.recorder.add(info)
             return trainer.on_step(self.num_timesteps)
+
+        def _on_rollout_start(self) -> None:
+            trainer.on_rollout_start(self.model.num_timesteps)
 
     return RetreadCallback()
 
@@ -142,19 +225,19 @@ class _Trainer:
         return self.run_dir / "checkpoint"
 
     def save_checkpoint(self, model) -> None:
-        self.state["steps"] = int(model.num_timesteps)
+        """Everything the run is at this moment, staged in full and then swapped in as one unit."""
+        steps = int(model.num_timesteps)
+        self.state["steps"] = steps
         self.state["wall_time"] = self.state.get("wall_time", 0.0) + time.time() - self.started
         self.started = time.time()
         self.state["rng"] = _rng_state(model)
-        save_model(model, self.checkpoint_dir / "model.zip")
-        with atomic_path(self.checkpoint_dir / "replay.pkl") as tmp:
-            named = tmp.with_suffix(".pkl")  # SB3 appends ".pkl" to any other name
-            model.save_replay_buffer(named)
-            named.replace(tmp)
-        self.recorder.to_set(self.config.seed).save(self.checkpoint_dir / "origin.npz")
-        self.write_manifest(self.checkpoint_dir, int(model.num_timesteps), ("model.zip", "origin.npz"))
-        # state.json last: a checkpoint is complete only when it names the step it was taken at
-        write_json_atomic(self.checkpoint_dir / "state.json", self.state)
+        with atomic_dir(self.checkpoint_dir) as folder:
+            save_model(model, folder / "model.zip")
+            model.save_replay_buffer(folder / "replay.pkl")
+            self.recorder.to_set(self.config.seed).save(folder / "origin.npz")
+            _save_tapes(folder / "episode.npz", model.get_env().envs)
+            write_json_atomic(folder / "state.json", self.state)
+            self.write_manifest(folder, steps, CHECKPOINT_PARTS)
 
     def write_manifest(self, folder: Path, steps: int, files: tuple[str, ...]) -> None:
         """How the policy in ``folder`` was made: option, seed, steps, config, SHA-256 of its files."""
@@ -164,36 +247,57 @@ class _Trainer:
         })
 
     def load_checkpoint(self, env):
-        state = json.loads((self.checkpoint_dir / "state.json").read_text())
-        model = load_model(self.checkpoint_dir / "model.zip", self.config.algo, env=env)
-        replay = self.checkpoint_dir / "replay.pkl"
+        folder = self.checkpoint_dir
+        state = read_checkpoint(folder)
+        model = load_model(folder / "model.zip", self.config.algo, observation_space=env.observation_space,
+                           action_space=env.action_space)
+        if model.n_envs != env.num_envs:
+            raise RetreadError(f"checkpoint {folder} was taken with n_envs {model.n_envs}, the config now has "
+                               f"{env.num_envs}: set n_envs back to {model.n_envs} to resume it")
+        model.set_env(env, force_reset=False)  # keeps the saved last observation: the episodes are replayed below
+        replay = folder / "replay.pkl"
         if replay.exists():
             model.load_replay_buffer(replay)
         else:
             # checkpoints carried between machines travel without their (large) replay buffer
             self.log(f"[{self.job.option}] {replay} is missing: resuming the policy with an empty replay buffer")
-        self.recorder.load(SampleSet.load(self.checkpoint_dir / "origin.npz", kind="origin"))
+        self.recorder.load(SampleSet.load(folder / "origin.npz", kind="origin"))
         self.state = state
-        _set_rng_state(model, state["rng"])
+        replayed = self._replay_episodes(model, folder / "episode.npz")
+        if not replayed:
+            model._last_obs = None  # SB3 resets the envs when learning starts
+        _set_rng_state(model, state["rng"], envs=not replayed)
         return model
+
+    def _replay_episodes(self, model, path: Path) -> bool:
+        """Bring each env back into the episode it was in at the checkpoint; False where that cannot be done exactly."""
+        if not path.exists():
+            self.log(f"[{self.job.option}] {path} is missing: the episodes in progress start over")
+            return False
+        for i, (env, (start, actions)) in enumerate(zip(model.get_env().envs, _load_tapes(path))):
+            observation = np.asarray(env.replay(start, actions), dtype=model._last_obs.dtype)
+            if not np.array_equal(observation, model._last_obs[i]):
+                self.log(f"[{self.job.option}] replaying env {i}'s episode in progress did not reproduce it: the episodes start over")
+                return False
+        return True
 
     # --- evaluation --------------------------------------------------------------
     def evaluate(self, model, episodes: int, seed: int) -> float:
         return success_rate(rollout(self.eval_env, SB3Policy(model), episodes, seed))
 
     def on_step(self, steps: int) -> bool:
-        cfg = self.config
         if self._bar is not None:
             self._bar.update(self._task, completed=steps, success=self.recorder.recent_success())
-        # Evaluate before checkpointing, so a checkpoint taken at an evaluation step already holds
-        # its result and a resumed run does not evaluate the same step again.
-        keep_going = True
-        if steps - self.state["last_eval"] >= cfg.eval_every:
-            keep_going = self.evaluate_for_convergence(steps)
-        if steps - self.state["last_checkpoint"] >= cfg.checkpoint_every:
+        if steps - self.state["last_eval"] >= self.config.eval_every:
+            return self.evaluate_for_convergence(steps)
+        return True
+
+    def on_rollout_start(self, steps: int) -> None:
+        # Between two updates: the step's transition is stored and trained on (in on_step it is not yet), and an
+        # evaluation at this step is already in the state, so the checkpoint resumes as if the run never stopped.
+        if steps - self.state["last_checkpoint"] >= self.config.checkpoint_every:
             self.state["last_checkpoint"] = steps
             self.save_checkpoint(self._model)
-        return keep_going
 
     def evaluate_for_convergence(self, steps: int) -> bool:
         """Periodic evaluation from the own origin; False once converged (confirmed on more episodes)."""
@@ -204,26 +308,29 @@ class _Trainer:
         self.log(f"[{self.job.option}] step {steps}: eval success {rate:.0%} over {cfg.eval_episodes} episodes")
         if rate > self.state["best_success"]:
             self.state["best_success"] = rate
-            save_model(model, self.run_dir / "best" / "model.zip")
-            self.write_manifest(self.run_dir / "best", steps, ("model.zip",))
+            self.save_best(model, steps)
         if rate >= cfg.success_threshold:
             confirmed = self.evaluate(model, cfg.confirm_episodes, seed=cfg.seed + 20_000 + steps)
             self.log(f"[{self.job.option}] confirm: {confirmed:.0%} over {cfg.confirm_episodes} episodes")
             if confirmed >= cfg.success_threshold:
-                save_model(model, self.run_dir / "best" / "model.zip")
-                self.write_manifest(self.run_dir / "best", steps, ("model.zip",))
+                self.save_best(model, steps)
                 self.state["converged_at"] = steps
                 return False
         return True
+
+    def save_best(self, model, steps: int) -> None:
+        with atomic_dir(self.run_dir / "best") as folder:
+            save_model(model, folder / "model.zip")
+            self.write_manifest(folder, steps, ("model.zip",))
 
     # --- the run -----------------------------------------------------------------
     def run(self, resume: bool) -> TrainResult:
         from stable_baselines3.common.vec_env import DummyVecEnv
 
         cfg = self.config
-        env = DummyVecEnv([self._train_env] * cfg.n_envs)
-        has_checkpoint = (self.checkpoint_dir / "state.json").exists()
-        if has_checkpoint and not resume:
+        recover_dir(self.run_dir / "best")
+        checkpointed = has_checkpoint(self.run_dir)
+        if checkpointed and not resume:
             raise RetreadError(
                 f"{self.run_dir} already holds a training checkpoint; pass --resume to continue it "
                 "or choose another --run-dir (nothing was changed)"
@@ -238,13 +345,14 @@ class _Trainer:
                     f"{self.run_dir} already used {done['steps']} steps without converging; "
                     f"pass --resume with --steps above {done['steps']} to continue it"
                 )
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        write_bytes_atomic(self.run_dir / "config.yml", yaml.safe_dump(cfg.to_dict(), sort_keys=True).encode())
-        if has_checkpoint:
+        env = DummyVecEnv([self._train_env] * cfg.n_envs)
+        if checkpointed:
             model = self.load_checkpoint(env)
             self.log(f"[{self.job.option}] resumed at step {model.num_timesteps}")
         else:
             model = self._new_model(env)
+        # only now: a resume refused above leaves the run's files as they were
+        write_bytes_atomic(self.run_dir / "config.yml", yaml.safe_dump(cfg.to_dict(), sort_keys=True).encode())
         self._model = model
         remaining = cfg.total_steps - int(model.num_timesteps)
         if self.state["converged_at"] is None and remaining > 0:
@@ -259,7 +367,7 @@ class _Trainer:
         env = self.job.make_env("train")
         if self.config.reward_scale != 1.0:
             env = TransformReward(env, lambda r, scale=self.config.reward_scale: r * scale)
-        return Monitor(env)
+        return _EpisodeTape(Monitor(env))
 
     def _new_model(self, env):
         cfg = self.config
@@ -274,16 +382,20 @@ class _Trainer:
             model.learning_rate = tuning.get("learning_rate", model.learning_rate)
             model._setup_lr_schedule()  # the optimisers read their rate from this schedule at every update
             return model
-        return algo(
-            "MlpPolicy",
-            env,
-            seed=cfg.seed,
-            verbose=0,
-            device="cpu",
-            tensorboard_log=str(self.run_dir / "tb"),
-            policy_kwargs=cfg.policy_kwargs or None,
-            **cfg.algo_kwargs,
-        )
+        try:
+            return algo(
+                "MlpPolicy",
+                env,
+                seed=cfg.seed,
+                verbose=0,
+                device="cpu",
+                tensorboard_log=str(self.run_dir / "tb"),
+                policy_kwargs=cfg.policy_kwargs or None,
+                **cfg.algo_kwargs,
+            )
+        except (TypeError, ValueError, AssertionError) as exc:  # the keys are checked: a value SB3 cannot use
+            raise RetreadError(f"{cfg.source}: {cfg.algo} refused a value of algo_kwargs or policy_kwargs "
+                               f"({exc.__class__.__name__}: {exc}); fix it in the file") from None
 
     def _learn(self, model, steps: int) -> None:
         callback = _make_callback(self)
@@ -371,26 +483,33 @@ def probe_set(job: TrainingJob, policy, episodes: int, seed: int) -> SampleSet:
 def _rng_state(model) -> dict:
     import torch
 
-    envs = [e.unwrapped for e in model.get_env().envs]
+    _, keys, pos, has_gauss, gauss = np.random.get_state()
     return {
         "python": repr(random.getstate()),
-        "numpy": np.random.get_state()[1].tolist(),
-        "numpy_pos": int(np.random.get_state()[2]),
+        "numpy": keys.tolist(),
+        "numpy_pos": int(pos),
+        "numpy_gauss": [int(has_gauss), float(gauss)],
         "torch": torch.get_rng_state().tolist(),
-        "envs": [env.rng_state() for env in envs],
+        "action_space": model.action_space.np_random.bit_generator.state,  # SB3's random warm-up actions
+        "envs": [e.unwrapped.rng_state() for e in model.get_env().envs],
     }
 
 
-def _set_rng_state(model, state: dict) -> None:
+def _set_rng_state(model, state: dict, *, envs: bool) -> None:
+    """Restore the generators of ``state`` (``envs``: the envs' too, when their episodes were not replayed)."""
     import ast
 
     import torch
 
     random.setstate(ast.literal_eval(state["python"]))
-    np.random.set_state(("MT19937", np.array(state["numpy"], dtype=np.uint32), state["numpy_pos"], 0, 0.0))
+    # older checkpoints kept neither the cached Gaussian nor the action space's generator
+    np.random.set_state(("MT19937", np.array(state["numpy"], dtype=np.uint32), state["numpy_pos"], *state.get("numpy_gauss", (0, 0.0))))
     torch.set_rng_state(torch.tensor(state["torch"], dtype=torch.uint8))
-    for env, env_state in zip(model.get_env().envs, state["envs"]):
-        env.unwrapped.set_rng_state(env_state)
+    if "action_space" in state:
+        model.action_space.np_random.bit_generator.state = state["action_space"]
+    if envs:
+        for env, env_state in zip(model.get_env().envs, state["envs"]):
+            env.unwrapped.set_rng_state(env_state)
 
 
 def train(
@@ -405,7 +524,7 @@ def train(
     """Train ``job`` with ``config`` in ``run_dir`` (resuming a checkpoint if asked)."""
     import torch
 
-    algorithm(config.algo)  # fail on an unknown name before any work
+    config.check_kwargs()  # an unknown algorithm or setting fails before any work
     torch.set_num_threads(config.torch_threads)
     random.seed(config.seed)
     np.random.seed(config.seed)

@@ -84,7 +84,11 @@ class ZooEntry:
         return self
 
     def sample_set(self, kind: str) -> SampleSet:
-        return SampleSet.load(self.path / f"{kind}.npz", kind="episodes" if kind == "episodes" else kind, regenerate=self.regenerate)
+        samples = SampleSet.load(self.path / f"{kind}.npz", kind=kind, regenerate=self.regenerate)
+        if len(samples) == 0:  # nothing downstream can reason about an option with no recorded episodes
+            raise RetreadError(f"zoo entry {self.path} has an empty {kind} set (published from a run that finished no "
+                               f"episode); restore it with `git checkout -- {self.path}` or regenerate it with `{self.regenerate}`")
+        return samples
 
     def model(self, *, observation_space=None, action_space=None, env=None):
         from retread.skills.checkpoint import load_model
@@ -153,10 +157,42 @@ def list_entries(root: Path) -> list[ZooEntry]:
     return [read_entry(p.parent, verify=False) for p in sorted(root.rglob("manifest.json"))]
 
 
-def publish(run_dir: Path, dest: Path, manifest: dict) -> ZooEntry:
-    """Copy a finished run's artifacts into ``dest`` (no replay buffer) and write its manifest."""
+def _percent(success: dict) -> str:
+    return f"{100 * success['rate']:.1f}%"
+
+
+def check_publishable(run_dir: Path, dest: Path, report: dict, kind: str | None, force: bool) -> None:
+    """Refuse what would lower the zoo: an empty run always; without ``force`` an independent option that did not
+    converge (the plan runs it as if trained; an adapted one is kept as partial, never used as converged) and a
+    run that measures below the entry at ``dest`` (or did not converge where the entry did)."""
+    kept = f"the run is kept in {run_dir}, nothing in the zoo was changed"
+    for name in ("origin.npz", "result.npz"):
+        if len(SampleSet.load(run_dir / name)) == 0:
+            raise RetreadError(f"{run_dir / name} holds no episodes: there is nothing to publish to {dest}; "
+                               f"train the run longer ({kept})")
+    if force:
+        return
+    ran = f"{run_dir} ran {report['steps']} steps, own-origin success {_percent(report['success'])}"
+    if kind == "independent" and not report["converged"]:
+        raise RetreadError(f"{ran} and did not converge: not published to {dest} ({kept}); resume it with more steps "
+                           "(--resume --steps), or pass --force to publish it anyway")
+    if (dest / "manifest.json").exists():
+        old = read_entry(dest, verify=False).manifest
+        if report["success"]["rate"] < old["success_own_origin"]["rate"] or (old["converged"] and not report["converged"]):
+            state = "converged" if old["converged"] else "not converged"
+            raise RetreadError(f"{ran}{'' if report['converged'] else ', not converged'}: below the entry it would replace "
+                               f"({dest}: {_percent(old['success_own_origin'])}, {state}), not published ({kept}); "
+                               "pass --force to replace the entry anyway")
+
+
+def publish(run_dir: Path, dest: Path, manifest: dict, *, force: bool = False) -> ZooEntry:
+    """Copy a finished run's artifacts into ``dest`` (no replay buffer) and write its manifest.
+
+    Refused (see :func:`check_publishable`) if it would lower the zoo, unless ``force``.
+    """
     run_dir, dest = Path(run_dir), Path(dest)
     report = json.loads((run_dir / "report.json").read_text())
+    check_publishable(run_dir, dest, report, manifest.get("kind"), force)
     dest.mkdir(parents=True, exist_ok=True)
     files = {}
     for name in ARTIFACTS:

@@ -1,4 +1,8 @@
-"""The ``retread`` command line. Bad input exits with code 2 and one line naming the fix."""
+"""The ``retread`` command line. Bad input exits with code 2 and one line naming the fix.
+
+Every command is :func:`~retread.errors.validated`: its numbers and names are checked, by the rules the public
+API uses, before it does anything.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from retread.errors import RetreadError
+from retread.errors import RetreadError, validated
 from retread.planning.predict import DEFAULT_DOMAIN
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Plan, predict, adapt and execute sequences of trained options.")
@@ -44,6 +48,7 @@ def _prediction_table(prediction) -> Table:
 
 
 @app.command("predict")
+@validated
 def predict_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
@@ -66,6 +71,7 @@ def predict_cmd(
 
 
 @app.command("run")
+@validated
 def run_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
@@ -112,6 +118,7 @@ def run_cmd(
 
 
 @app.command("train")
+@validated
 def train_cmd(
     option: str,
     domain: str = DomainOpt,
@@ -138,6 +145,7 @@ def train_cmd(
 
 
 @app.command("probe")
+@validated
 def probe_cmd(
     option: str,
     domain: str = DomainOpt,
@@ -157,6 +165,7 @@ def probe_cmd(
 
 
 @app.command("adapt")
+@validated
 def adapt_cmd(
     upstream: str,
     downstream: str,
@@ -188,6 +197,7 @@ def adapt_cmd(
 
 
 @app.command("evaluate-option")
+@validated
 def evaluate_option_cmd(
     option: str,
     domain: str = DomainOpt,
@@ -196,11 +206,9 @@ def evaluate_option_cmd(
 ):
     """Success rate of a zoo option from its own origin sampler, with a 95% interval."""
     from retread.adaptation.library import Library
-    from retread.errors import check_arguments
     from retread.skills.rollout import rollout
     from retread.stats import rate_with_interval
 
-    check_arguments(episodes=episodes, seed=seed)
     library = Library.of(domain)
     loaded = library.option(option)
     env = library.domain.make_env(option)
@@ -210,6 +218,7 @@ def evaluate_option_cmd(
 
 
 @app.command("evaluate")
+@validated
 def evaluate_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
@@ -257,6 +266,7 @@ def evaluate_cmd(
 
 
 @app.command("plot")
+@validated
 def plot_cmd(
     kind: str = typer.Argument(..., help="success (Fig. 9), samples (Fig. 10), sets (Figs. 6-8) or calibration"),
     domain: str = DomainOpt,
@@ -306,6 +316,7 @@ def plot_cmd(
 
 
 @zoo_app.command("list")
+@validated
 def zoo_list_cmd(domain: Optional[str] = typer.Option(None, "--domain", "-d")):
     """List the trained options in the zoo."""
     from retread.domains import domain_names, get_domain

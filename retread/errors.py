@@ -116,6 +116,8 @@ def validated(function=None, *, unchecked: tuple[str, ...] = ()):
     if function is None:
         return functools.partial(validated, unchecked=unchecked)
     signature = inspect.signature(function)
+    # a CLI command's default is typer's Option(...) object: what counts is the default inside it
+    optional = {name for name, p in signature.parameters.items() if getattr(p.default, "default", p.default) is None}
 
     @functools.wraps(function)
     def checked(*args, **kwargs):
@@ -123,8 +125,8 @@ def validated(function=None, *, unchecked: tuple[str, ...] = ()):
             given = signature.bind(*args, **kwargs).arguments
         except TypeError as exc:  # a misspelt keyword or a missing argument: still one line
             raise RetreadError(f"{function.__name__}(): {exc}") from None
-        check_arguments(**{name: value for name, value in given.items() if name not in unchecked
-                           and not (value is None and signature.parameters[name].default is None)})
+        check_arguments(**{name: value for name, value in given.items()
+                           if name not in unchecked and not (value is None and name in optional)})
         return function(*args, **kwargs)
 
     return checked

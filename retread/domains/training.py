@@ -70,7 +70,9 @@ def train_independent(
     """
     config = option_config(domain, option, total_steps=steps, seed=seed)
     run_dir = run_dir or default_run_dir(domain, option, config.seed)
-    result = train(option_job(domain, option), config, run_dir, resume=resume, progress=progress, log=log)
+    result = TrainResult.from_run(run_dir) if force else None  # publishing refused a finished run: --force takes it as it is
+    if result is None or not (result.converged or result.steps >= config.total_steps):
+        result = train(option_job(domain, option), config, run_dir, resume=resume, progress=progress, log=log)
     entry = None
     if publish_to_zoo:
         entry = publish(

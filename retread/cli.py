@@ -340,7 +340,8 @@ _CLICK = sys.modules[typer.BadParameter.__module__]
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        app(args=argv, standalone_mode=False)
+        # not standalone, typer returns an exit code instead of raising it (Ctrl-C: 130), else the command's None
+        code = app(args=argv, standalone_mode=False)
     except RetreadError as exc:
         return _fail(str(exc), 2)
     except getattr(_CLICK, "NoArgsIsHelpError", ()) as exc:  # a bare group: its help, not an error line
@@ -350,11 +351,9 @@ def main(argv: list[str] | None = None) -> int:
         ctx = getattr(exc, "ctx", None)
         hint = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
         return _fail(exc.format_message() + hint, exc.exit_code)
-    except typer.Exit as exc:
-        return exc.exit_code
     except typer.Abort:
         return _fail("aborted", 1)
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 def _fail(message: str, code: int) -> int:

@@ -125,6 +125,17 @@ def test_the_installed_console_script_prints_typer_usage_errors_as_one_line():
     assert done.stderr.count("\n") == 1 and done.stderr.startswith("error: Invalid value for '--episodes'"), done.stderr
 
 
+def test_ctrl_c_exits_130_without_a_traceback(monkeypatch, capsys):
+    import retread.planning.predict as predict_module
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(predict_module, "predict", interrupted)
+    assert main(["predict", "pick_place", "--domain", "kinematic"]) == 130
+    assert "Traceback" not in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("call, fragment", [
     (lambda: plan_and_execute("pick_place", "kinematic", episodes="3"), "--episodes must be a whole number"),
     (lambda: plan_and_execute("pick_place", "kinematic", episodes=0), "--episodes must be"),

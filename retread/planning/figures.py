@@ -10,6 +10,7 @@ Matplotlib runs headless (Agg); nothing here opens a window.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 from pathlib import Path
@@ -33,16 +34,26 @@ def _plt():
     return plt
 
 
+@contextlib.contextmanager
+def _writing(path: Path):
+    """An output path that cannot be written (a folder, a read-only place) is one line naming it, not a traceback."""
+    try:
+        yield
+    except OSError as exc:
+        raise RetreadError(f"cannot write {path} ({exc.strerror or exc}); pass another --out") from None
+
+
 def _paths(path: Path) -> tuple[Path, Path]:
     path = Path(path)
     if path.suffix.lower() != ".png":
         path = path.with_suffix(".png")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    with _writing(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
     return path, path.with_suffix(CSV_SUFFIX)
 
 
 def _write_csv(path: Path, rows: list[dict], fields: Sequence[str]) -> None:
-    with Path(path).open("w", newline="") as f:
+    with _writing(path), Path(path).open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(fields), extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
@@ -50,8 +61,11 @@ def _write_csv(path: Path, rows: list[dict], fields: Sequence[str]) -> None:
 
 def _save(fig, png: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(png, dpi=130)
-    _plt().close(fig)
+    try:
+        with _writing(png):
+            fig.savefig(png, dpi=130)
+    finally:
+        _plt().close(fig)
     return png
 
 

@@ -14,7 +14,7 @@ from typing import Iterator
 
 import numpy as np
 
-from retread.errors import RunInUseError
+from retread.errors import RetreadError, RunInUseError
 
 
 @contextlib.contextmanager
@@ -131,7 +131,10 @@ def exclusive_dir(folder: str | os.PathLike, what: str = "trained") -> Iterator[
     if folder in _HELD:
         yield
         return
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a --run-dir naming a file, or a place that cannot be written
+        raise RetreadError(f"cannot work in {folder} ({exc.strerror}); choose a folder that can be created there") from None
     with open(folder / ".lock", "a+") as handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -108,6 +108,9 @@ USAGE = [
     (["adapt", "carry", "place", "--method", "origin", "--domain", "kinematic", "--seed", "-1"], "--seed must be"),
     (["predict", "pick_place", "--domain", "kinematic", "--threshold", "inf"], "--threshold must be a finite number"),
     (["run", "--bogus"], "No such option: --bogus"),
+    # paths that cannot be written
+    (["train", "lift", "--domain", "kinematic", "--run-dir", "/proc/retread-run"], "cannot work in /proc/retread-run"),
+    (["plot", "samples", "--domain", "kinematic", "--out", "/proc/retread.png"], "cannot write /proc/retread"),
 ]
 
 

@@ -123,8 +123,18 @@ def checkpointed(tmp_path):
 def test_a_part_that_does_not_match_the_manifest_is_refused(checkpointed):
     with open(checkpointed / "checkpoint" / "model.zip", "ab") as f:
         f.write(b"half of another save")
+    written = (checkpointed / "config.yml").read_bytes()
     with pytest.raises(RetreadError, match=r"model.zip does not match its SHA-256 .* delete .* or restore it"):
         train(JOB, config(500), checkpointed, resume=True, progress=False, log=quiet)
+    assert (checkpointed / "config.yml").read_bytes() == written  # a refused resume rewrites nothing
+
+
+def test_a_refused_budget_leaves_the_run_as_it_was(checkpointed):
+    """The issue's `adapt --budget 1e23` rewrote a committed run's config.yml before anything was checked."""
+    before = {p: p.read_bytes() for p in checkpointed.rglob("*") if p.is_file()}
+    with pytest.raises(RetreadError, match="--steps above 250"):
+        train(JOB, config(250), checkpointed, resume=True, progress=False, log=quiet)
+    assert {p: p.read_bytes() for p in checkpointed.rglob("*") if p.is_file()} == before
 
 
 def test_parts_of_two_saves_are_refused(checkpointed):

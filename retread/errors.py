@@ -1,9 +1,9 @@
 """One error type for bad user input, carrying the fix in its message, and the checks that raise it.
 
 The CLI turns a :class:`RetreadError` into exit code 2 and a single line.
-:func:`validated` checks the arguments of the public entry points by name
-(:data:`ARGUMENTS`); the command line reaches the same checks through them, so a
-bad number reads the same from the shell and from Python.
+:func:`validated` checks the arguments of the public entry points and of every
+CLI command by name, with the rules in :data:`ARGUMENTS`, so a bad number reads
+the same from the shell and from Python.
 """
 
 from __future__ import annotations

@@ -253,12 +253,20 @@ def test_an_unconverged_adaptation_waits_under_partial_and_moves_to_adapted_once
         shutil.copytree(SHIPPED / option, tmp_path / "zoo" / option)
     library = Library.of(DOMAIN, zoo=tmp_path / "zoo")
     adapter = get_adapter("origin")
-    monkeypatch.setattr(adapters_module, "option_config", lambda *a, **k: tiny_config(*a, **k, success_threshold=2.0))
+
+    def succeeding_above(threshold):
+        def config(*args, **kwargs):
+            config = tiny_config(*args, **kwargs)
+            config.success_threshold = threshold  # 2: the run cannot converge; 0: it converges at its first check
+            return config
+        return config
+
+    monkeypatch.setattr(adapters_module, "option_config", succeeding_above(2.0))
     failed = adapter.adapt(library, "reach", "grasp", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
     partial = tmp_path / "zoo" / "partial" / failed.variant
     assert not failed.converged and failed.entry.path == partial and library.entry("grasp", failed.variant).path == partial
     assert adapter.reusable(library, "reach", "grasp", None, TINY_BUDGET) is not None  # final within its budget
-    monkeypatch.setattr(adapters_module, "option_config", lambda *a, **k: tiny_config(*a, **k, success_threshold=0.0))
+    monkeypatch.setattr(adapters_module, "option_config", succeeding_above(0.0))
     resumed = adapter.adapt(library, "reach", "grasp", 2 * TINY_BUDGET, measure_episodes=2, log=lambda _: None)
     assert resumed.converged and resumed.samples > TINY_BUDGET  # continued from the run's checkpoint
     assert resumed.entry.path == tmp_path / "zoo" / "adapted" / failed.variant and not partial.exists()

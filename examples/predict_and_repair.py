@@ -5,17 +5,16 @@
 1. plan the task with GTPyhop;
 2. ask the oracle, without running anything, which adjacent options compose;
 3. measure what the independent options really do as a pair;
-4. repair the worst pair with the adapter `auto` chooses (the shipped zoo has it cached);
-5. measure again.
+4. repair the plan as `auto` does: the repairs that raise the predicted task success most (the shipped zoo has them);
+5. measure the worst pair again, with its repair in place.
 """
 
 from retread.adaptation.adapters import measure_pair
 from retread.adaptation.library import Library
-from retread.adaptation.selection import choose_adapter
+from retread.adaptation.selection import repair_plan
 from retread.planning.predict import predict
 
 DOMAIN = "kinematic"
-BUDGET = 60_000  # env steps the retraining may use; a cached adaptation costs none
 EPISODES = 200
 
 # 1-2. plan and predict: no simulator is built here
@@ -33,12 +32,12 @@ worst = min(prediction.pairs, key=lambda p: p.predicted_success)
 before = measure_pair(library, (worst.upstream, None), (worst.downstream, None), EPISODES, seed=1)
 print(f"\n{worst.upstream} -> {worst.downstream}: predicted {worst.predicted_success:.0%}, measured {before['rate']:.0%}")
 
-# 4. repair it: the adapter with the best predicted gain per sample (a cached repair costs none)
-adapter, why = choose_adapter(library, worst, None)
-print(f"chosen: {why}")
-adaptation = adapter.adapt(library, worst.upstream, worst.downstream, BUDGET, measure_episodes=0)
-print(f"{adapter.name}: retrained {adaptation.retrained}, {adaptation.samples} samples, "
-      f"converged={adaptation.converged}, cached={adaptation.cached}")
+# 4. repair the plan from the zoo: weakest link first, each decision with its reason
+fixed = repair_plan(library, prediction.pairs, target=0.9, train=False, measure_episodes=0)
+for reason in fixed.reasons:
+    print("repair:", reason)
+adaptation = next(a for a in fixed.adaptations if (a.upstream, a.downstream) == (worst.upstream, worst.downstream))
+print(f"{adaptation.method}: retrained {adaptation.retrained}, {adaptation.samples} samples, cached={adaptation.cached}")
 
 # 5. measure the repaired pair, with the retrained option in its place
 after = measure_pair(library, *adaptation.pair_options(), EPISODES, seed=1)

@@ -16,6 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from retread.errors import RetreadError, validated
+from retread.adaptation.selection import DEFAULT_TARGET
 from retread.planning.predict import DEFAULT_DOMAIN
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Plan, predict, adapt and execute sequences of trained options.")
@@ -76,7 +77,9 @@ def run_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
     method: str = typer.Option("auto", help="repair for pairs judged not composable: auto, none, origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune"),
-    budget: int = typer.Option(50_000, help="env steps each missing adaptation may train for (cached ones cost nothing)"),
+    budget: int = typer.Option(0, help="env steps the repair may train for (0: only repairs already in the zoo; "
+                                       "auto: for the whole plan, a named method: per pair)"),
+    target: float = typer.Option(DEFAULT_TARGET, help="auto: the predicted task success the plan-level repair aims for"),
     episodes: int = typer.Option(20),
     seed: int = typer.Option(0),
     estimator: str = typer.Option("competence"),
@@ -94,7 +97,7 @@ def run_cmd(
     with Progress(console=console, transient=True, disable=not console.is_terminal) as bar:
         job = bar.add_task(f"executing {task}", total=episodes)
         report = plan_and_execute(task, domain, method=method, episodes=episodes, seed=seed, estimator=estimator,
-                                  budget=budget, workers=workers, on_episode=lambda e, _: bar.advance(job), log=console.log)
+                                  budget=budget, target=target, workers=workers, on_episode=lambda e, _: bar.advance(job), log=console.log)
     if as_json:
         print(json.dumps(report.to_dict(), indent=2, default=float))
         return
@@ -115,6 +118,39 @@ def run_cmd(
         table.add_row(str(step), _pct(predicted), _interval(measured), _interval(option) if option else "not run")
     console.print(table)
     console.print(f"task success (with replanning): {_interval(report.success)}")
+
+
+@app.command("repair")
+@validated
+def repair_cmd(
+    task: str = typer.Argument("pick_place"),
+    domain: str = DomainOpt,
+    target: float = typer.Option(DEFAULT_TARGET, help="the predicted task success to reach"),
+    budget: int = typer.Option(0, help="env steps the whole plan's repairs may train for (0: only what the zoo has)"),
+    seed: int = typer.Option(0),
+):
+    """Plan-level repair of TASK: retrain the weakest links of the whole plan until its predicted success reaches
+    TARGET or BUDGET is spent; `run --method auto` then uses what it made, from the zoo."""
+    from retread.adaptation.library import Library
+    from retread.adaptation.selection import repair_plan
+    from retread.planning.predict import predict
+
+    plan = predict(task, domain, seed=seed)
+    library = Library.of(domain)
+    fixes = repair_plan(library, plan.pairs, target=target, budget=budget, seed=seed, train=budget > 0, log=console.log)
+    console.print("plan: " + " → ".join(str(s) for s in plan.plan))
+    for reason in fixes.reasons:
+        console.print(f"repair {reason}")
+    table = Table(title=f"{task} on {library.domain.name}: P(step succeeds | reached), before → after the repair")
+    for col in ("step", "before", "after", "after: from", "option used"):
+        table.add_column(col)
+    for before, after in fixes.estimates:
+        table.add_row(before.option, _pct(before.success), _pct(after.success), after.source,
+                      fixes.variants.get(after.option, "independent"))
+    console.print(table)
+    trained = sum(a.samples for a in fixes.adaptations if not a.cached)
+    used = sum(library.entry(o, v).manifest["steps"] for o, v in fixes.variants.items())
+    console.print(f"samples: {used} in the repairs the plan uses, {trained} trained now")
 
 
 @app.command("train")

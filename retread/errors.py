@@ -88,7 +88,9 @@ ARGUMENTS: dict[str, Callable[[str, object], object]] = {
     **dict.fromkeys(("ledger", "run_dir", "zoo"), _path),
     **dict.fromkeys(("resume", "publish_to_zoo", "force", "train_missing"), _flag),
     **dict.fromkeys(("episodes", "sets", "episodes_per_set", "measure_episodes"), _count),
-    **dict.fromkeys(("steps", "budget"), _steps),
+    "steps": _steps,
+    "budget": _ranged(whole, 0, MAX_STEPS),  # 0: repair only from the zoo, train nothing
+    "target": _ranged(finite, 0.01, 1.0),
     "seed": _ranged(whole, 0, MAX_SEED),
     "workers": _ranged(whole, 1, MAX_WORKERS),
     "max_replans": _ranged(whole, 0, 100),

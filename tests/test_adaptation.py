@@ -14,7 +14,7 @@ import retread.adaptation.adapters as adapters_module
 from retread.adaptation.adapters import ADAPTERS, AdaptContext, get_adapter, pair_label, parse_context
 from retread.adaptation.goals import centroid_goal, density_goal, median_goal
 from retread.adaptation.library import Library
-from retread.adaptation.selection import cached_in_plan, choose_adapter, plan_context, repair
+from retread.adaptation.selection import PlanModel, cached_in_plan, plan_context, repair, repair_plan
 from retread.composability.distance import pose_distance
 from retread.domains import get_domain
 from retread.errors import RetreadError
@@ -195,9 +195,7 @@ def test_an_adaptation_made_without_the_context_is_used_only_when_converged_and_
         p.verdict = "not composable"
     without = get_adapter("rm-density").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
     _pretend_converged(without.entry)
-    # the upstream of carry -> place is not adapted: the converged entry made without the context is chosen, and auto says so
-    adapter, why = choose_adapter(library, pairs[1], None, context=(("lift", None),))
-    assert adapter.name == "rm-density" and "made without the plan's context, lift before it" in why
+    # the upstream of carry -> place is not adapted: the converged entry made without the context is reused
     only_carry = repair(library, pairs[1:], "rm-density", TINY_BUDGET, train=False, log=lambda _: None)
     assert only_carry.variants == {"carry": "carry__rm-density__carry-place"}
     # once lift -> carry was repaired by a new carry trained from lift's ends, reusing it would undo that: train in context
@@ -205,45 +203,6 @@ def test_an_adaptation_made_without_the_context_is_used_only_when_converged_and_
     entry, made_in = cached_in_plan(library, density, pairs[1], None, context, TINY_BUDGET)
     assert (entry.path, made_in) == (without.entry.path, None)
     assert cached_in_plan(library, density, pairs[1], "carry__origin__lift-carry", context, TINY_BUDGET) == (None, context)
-
-
-@needs_zoo
-def test_a_result_repair_is_finished_by_a_downstream_adaptation_chained_from_it_when_measured_better(tmp_path, tiny):
-    from retread.planning.predict import predict
-
-    for option in OPTIONS:  # a zoo of its own: no other test's adaptations compete in the choice
-        shutil.copytree(SHIPPED / option, tmp_path / "zoo" / option)
-    library = Library.of(DOMAIN, zoo=tmp_path / "zoo")
-    pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream == "carry"]
-    pairs[0].verdict = "not composable"
-    carry = get_adapter("rm-support-finetune").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
-    _pretend_converged(carry.entry, measured_after=0.4)
-    place = get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, upstream_variant=carry.variant,
-                                        measure_episodes=2, log=lambda _: None)
-    assert place.variant == "place__origin__carry__rm-support-finetune__carry-place-place"
-    quiet = dict(train=False, log=lambda _: None)
-    _pretend_converged(place.entry, measured_after=0.3)  # worse than the upstream's repair alone: not used
-    assert repair(library, pairs, "auto", TINY_BUDGET, **quiet).variants == {"carry": carry.variant}
-    _pretend_converged(place.entry, measured_after=0.9)
-    # a method named by the caller is that method alone; auto stacks the chained one on it
-    assert repair(library, pairs, "rm-support-finetune", TINY_BUDGET, **quiet).variants == {"carry": carry.variant}
-    fixed = repair(library, pairs, "auto", TINY_BUDGET, **quiet)
-    assert fixed.variants == {"carry": carry.variant, "place": place.variant}
-    assert "then origin from the adapted carry" in fixed.reasons[-1] and "90%" in fixed.reasons[-1]
-    assert [a.variant for a in fixed.adaptations] == [carry.variant, place.variant] and fixed.adaptations[1].cached
-    adapter, why = choose_adapter(library, pairs[0], None)  # auto judges the carry by the pair it leads to
-    assert adapter.name == "rm-support-finetune" and "90% with origin from its ends" in why
-    # one trained where the plan really leaves carry (after lift) wins, even measured lower, if better than carry alone
-    in_context = get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, upstream_variant=carry.variant,
-                                             context=(("lift", None),), measure_episodes=2, log=lambda _: None)
-    _pretend_converged(in_context.entry, measured_after=0.5)
-    lift_carry = next(p for p in predict("pick_place", DOMAIN).pairs if p.upstream == "lift")
-    lift_carry.verdict = "composable"
-    assert repair(library, [lift_carry, *pairs], "auto", TINY_BUDGET, **quiet).variants["place"] == in_context.variant
-    # a place trained from the ends of another carry policy than the zoo's current one is not reused
-    path = place.entry.path / "manifest.json"
-    path.write_text(json.dumps(json.loads(path.read_text()) | {"parents": {"carry": "0" * 64}}))
-    assert repair(library, pairs, "auto", TINY_BUDGET, **quiet).variants == {"carry": carry.variant}
 
 
 @needs_zoo
@@ -272,35 +231,88 @@ def test_an_unconverged_adaptation_waits_under_partial_and_moves_to_adapted_once
     assert resumed.entry.path == tmp_path / "zoo" / "adapted" / failed.variant and not partial.exists()
 
 
-@needs_zoo
-def test_auto_selection_says_why(library):
-    from retread.planning.predict import predict
-
-    pair = predict("pick_place", DOMAIN).pairs[0]
-    adapter, why = choose_adapter(library, pair, None, budget=50_000)  # above the tiny runs' budgets: none is final
-    assert adapter.name in ADAPTERS and adapter.name in why and "gain" in why
+def _own_zoo(tmp_path) -> Library:
+    """A zoo of the independent options alone: no other test's adaptations compete in the choice."""
+    for option in OPTIONS:
+        shutil.copytree(SHIPPED / option, tmp_path / "zoo" / option)
+    return Library.of(DOMAIN, zoo=tmp_path / "zoo")
 
 
 @needs_zoo
-def test_auto_prefers_a_converged_repair_in_the_zoo_and_never_retries_a_failed_one(library, tiny):
+def test_the_plan_level_repair_stacks_a_downstream_adaptation_chained_from_a_result_repair_when_measured_better(tmp_path, tiny):
     from retread.planning.predict import predict
 
-    pair = next(p for p in predict("pick_place", DOMAIN).pairs if (p.upstream, p.downstream) == ("reach", "grasp"))
-    failed = get_adapter("rm-centroid").adapt(library, "reach", "grasp", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
-    assert not failed.converged
-    adapter, why = choose_adapter(library, pair, None)  # no budget given: a failed run is final
-    assert adapter is None or adapter.name != "rm-centroid"
-    if adapter is None:  # every method already failed on this pair in this module's tiny runs
-        assert "larger --budget" in why
-    assert choose_adapter(library, pair, None, budget=TINY_BUDGET * 2)[0] is not None  # a larger budget resumes
-    manifest_path = failed.entry.path / "manifest.json"
-    original = manifest_path.read_text()
-    try:
-        manifest_path.write_text(original.replace('"converged": false', '"converged": true'))  # pretend it converged
-        adapter, why = choose_adapter(library, pair, None)
-        assert adapter.name == "rm-centroid" and "already adapted" in why
-    finally:
-        manifest_path.write_text(original)
+    library = _own_zoo(tmp_path)
+    pairs = predict("pick_place", DOMAIN).pairs
+    carry = get_adapter("rm-support-finetune").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    _pretend_converged(carry.entry, measured_after=0.6)
+    place = get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, upstream_variant=carry.variant,
+                                        measure_episodes=2, log=lambda _: None)
+    assert place.variant == "place__origin__carry__rm-support-finetune__carry-place-place"
+    quiet = dict(target=0.99, train=False, log=lambda _: None)
+    _pretend_converged(place.entry, measured_after=0.5)  # worse than the upstream's repair alone: not used
+    assert repair_plan(library, pairs, **quiet).variants == {"carry": carry.variant}
+    _pretend_converged(place.entry, measured_after=0.9)
+    # a method named by the caller is that method alone; auto stacks the chained one on it
+    named = repair(library, pairs[3:], "rm-support-finetune", TINY_BUDGET, train=False, log=lambda _: None)
+    assert named.variants == {"carry": carry.variant}
+    fixed = repair_plan(library, pairs, **quiet)
+    assert fixed.variants == {"carry": carry.variant, "place": place.variant}
+    assert [a.variant for a in fixed.adaptations] == [carry.variant, place.variant] and fixed.adaptations[1].cached
+    assert "place measured 90.0% as a pair with " + place.variant in fixed.reasons[1]
+    # a place trained from the ends of another carry policy than the zoo's current one is not reused
+    path = place.entry.path / "manifest.json"
+    path.write_text(json.dumps(json.loads(path.read_text()) | {"parents": {"carry": "0" * 64}}))
+    assert repair_plan(library, pairs, **quiet).variants == {"carry": carry.variant}
+
+
+@needs_zoo
+def test_the_plan_level_repair_on_the_shipped_zoo_picks_the_weakest_links_and_says_why(library):
+    from retread.planning.predict import predict
+
+    shipped = Library.of(DOMAIN)
+    fixed = repair_plan(shipped, predict("pick_place", DOMAIN).pairs, target=0.9, train=False, log=lambda _: None)
+    # the two pairs the oracle flags, each with the zoo's converged repair; then it names what to train next
+    assert fixed.variants == {"grasp": "grasp__origin-finetune__reach-grasp", "carry": "carry__rm-support__carry-place"}
+    assert all("predicted task success" in r for r in fixed.reasons)
+    assert "below the target 90%" in fixed.reasons[-1] and "`retread adapt " in fixed.reasons[-1]
+    before, after = zip(*fixed.estimates)
+    assert np.prod([s.success for s in after]) > 2 * np.prod([s.success for s in before])
+    # a lower target stops as soon as it is reached
+    first = repair_plan(shipped, predict("pick_place", DOMAIN).pairs, target=0.3, train=False, log=lambda _: None)
+    assert len(first.variants) == 1 and "reaches the target 30%" in first.reasons[-1]
+
+
+@needs_zoo
+def test_the_plan_level_repair_refuses_an_impossible_target_and_a_budget_too_small(tmp_path, tiny):
+    from retread.planning.predict import predict
+
+    library = _own_zoo(tmp_path)
+    pairs = predict("pick_place", DOMAIN).pairs
+    ceiling = PlanModel(library, pairs).ceiling()
+    with pytest.raises(RetreadError, match=rf"beyond these options: .*multiply to {100 * ceiling:.1f}%.*--target"):
+        repair_plan(library, pairs, target=0.99, budget=100_000, log=lambda _: None)
+    with pytest.raises(RetreadError, match="in \\(0, 1\\]"):
+        repair_plan(library, pairs, target=1.5, log=lambda _: None)
+    # a budget below every estimate trains nothing and says what the next repair needs
+    fixed = repair_plan(library, pairs, target=0.5, budget=TINY_BUDGET, log=lambda _: None)
+    assert fixed.variants == {} and fixed.adaptations == []
+    assert f"needs more than the {TINY_BUDGET} samples left of --budget {TINY_BUDGET}" in fixed.reasons[-1]
+
+
+@needs_zoo
+def test_the_plan_level_repair_trains_the_best_gain_per_sample_within_the_budget(tmp_path, tiny):
+    from retread.planning.predict import predict
+
+    library = _own_zoo(tmp_path)
+    pairs = predict("pick_place", DOMAIN).pairs
+    model = PlanModel(library, pairs)
+    from retread.adaptation.selection import candidates
+    now = float(np.prod([s.success for s in model.steps({})]))
+    best = max(candidates(model, {}, 10**9, True), key=lambda c: (c.success - now) / c.cost)
+    fixed = repair_plan(library, pairs, target=0.5, budget=int(best.cost), log=lambda _: None)
+    assert fixed.adaptations and fixed.adaptations[0].variant == best.variant
+    assert fixed.adaptations[0].samples <= int(best.cost)
 
 
 @needs_zoo

@@ -243,7 +243,7 @@ class Adapter(ABC):
         domain = library.domain
         self.check_chain(upstream_variant)
         ctx = AdaptContext(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
-                           Oracle(domain.oracle_embedding, pose=domain.start_pose, seed=seed), upstream_variant, context)
+                           library.oracle(seed=seed), upstream_variant, context)
         check_adjacent(ctx)
         retrained = self.retrained(upstream, downstream)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)

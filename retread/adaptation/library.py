@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
+from retread.composability.oracle import Oracle
 from retread.composability.sets import OptionRecord
 from retread.domains import get_domain
 from retread.domains.base import Domain, OptionEnv
@@ -69,6 +70,11 @@ class Library:
     @cached_property
     def _spaces(self):
         return self.domain.spaces()
+
+    def oracle(self, *, estimator: str = "competence", threshold: float = 0.8, seed: int = 0) -> Oracle:
+        """The composability oracle in this domain's comparison space."""
+        return Oracle(self.domain.oracle_embedding, pose=self.domain.start_pose, estimator=estimator,
+                      threshold=threshold, seed=seed)
 
     def entries(self) -> list[ZooEntry]:
         return list_entries(self.root)

@@ -1,33 +1,29 @@
-"""Repair a plan: choose and apply an adapter for every pair judged not composable.
+"""Repair a plan: choose and apply adapters so that the whole plan succeeds.
 
-``method="auto"`` picks, per pair, the adapter with the best predicted gain per
-training sample. A converged adaptation already in the zoo costs nothing, and
-among those the highest measured pair success wins. Otherwise the gain is what
-the oracle says the pair would reach once composable (the product of the two
-options' own success rates) minus what it predicts now, and the cost is the
-samples the retrained option needed to converge independently (its manifest),
-scaled down for warm starts.
+``method="auto"`` is the plan-level repair (:func:`repair_plan`): it chooses what
+to retrain from the predicted success of the whole task, the weakest link first,
+until the prediction reaches a target. A method named by the caller adapts, left
+to right, each pair the oracle calls not composable, with that method alone.
 
 A method that retrains the upstream is run in the plan's context: the upstream
 learns from where the options before it really leave it. A converged adaptation
 made in a shorter tail of that context (the options just before the upstream,
 rolled out from the first of them) counts as in context, and the reason says
 so; one made without any context is still reused while the upstream is
-not already adapted, and the reason says so; one made in context wins over it.
-When the zoo holds a converged downstream adaptation trained from that retrained
-upstream's ends and measured better than the upstream's repair alone, it is used
-too, one made in the plan's context before one made without.
+not already adapted, and the reason says so.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context, context_path, context_suffixes, final,
-                                         get_adapter)
+import numpy as np
+
+from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context, as_context, context_path,
+                                         context_suffixes, final, get_adapter)
 from retread.adaptation.library import Library
 from retread.composability.oracle import PairPrediction
-from retread.errors import choose
+from retread.errors import RetreadError, choose
 from retread.skills.zoo import ZooEntry
 
 
@@ -38,6 +34,8 @@ def method_names() -> tuple[str, ...]:
 
 # A warm-started policy starts close to the answer; until the zoo has measured it, assume it needs this share.
 WARM_START_COST = 0.5
+#: the task success the plan-level repair aims for (``retread repair --target``, ``run --method auto``)
+DEFAULT_TARGET = 0.9
 
 
 @dataclass
@@ -46,6 +44,8 @@ class Repair:
     adaptations: list[Adaptation] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)  # ``retread adapt`` commands still to run (``train=False``)
+    # the plan-level repair's estimate of each step, (before, after); see :class:`PlanModel`
+    estimates: list[tuple["StepEstimate", "StepEstimate"]] = field(default_factory=list)
 
 
 def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction) -> tuple[float, str]:
@@ -92,78 +92,34 @@ def context_note(made_in: Context | None, chain: Context | None) -> str:
     return f" (made in part of the plan's context, only {context_path(made_in)} before it)"
 
 
-def choose_adapter(library: Library, pair: PairPrediction, upstream_variant: str | None,
-                   budget: int | None = None, context: Context | None = None) -> tuple[Adapter | None, str]:
-    """The adapter with the highest predicted gain per sample, and a sentence saying why.
-
-    Converged adaptations already in the zoo cost nothing more; among them the one with the
-    highest measured pair success wins. One that used its budget without converging is tried
-    again only with a larger ``budget`` (it resumes). Otherwise: the oracle's predicted gain
-    per estimated sample. ``None`` when every adapter has failed within ``budget``. With a
-    ``context``, an adaptation made in it beats one made without. A cached result method is
-    judged by the pair it makes with the best downstream adaptation chained from it
-    (:func:`follow_up` adds that one)."""
-    up, down = library.record(pair.upstream, upstream_variant), library.record(pair.downstream)
-    target = up.own_success() * down.own_success()
-    gain = max(0.0, target - pair.predicted_success)
-    best, best_score, why = None, (-1, -1, -1.0), ""
-    for adapter in ADAPTERS.values():
-        entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
-        chain = chain_of(adapter, upstream_variant, context)[1]
-        cached = entry.manifest if entry is not None else None
-        if cached is not None and not cached["converged"]:
-            continue  # failed within this budget already
-        if cached is not None:
-            after = cached["after"]["measured"]["rate"]
-            reason = (f"{adapter.name}: already adapted in the zoo, measured pair success {after:.0%} after repair"
-                      + context_note(made_in, chain))
-            chained = chained_fix(library, pair, cached["name"], after, context) if adapter.retrains == "upstream" else None
-            if chained is not None:  # judged with the downstream adaptation that follow_up adds after it
-                after = chained[1]
-                reason += f", {after:.0%} with {chained[0].name} from its ends"
-            score = (1, int(made_in is not None or chain is None), after)  # made in (part of) the context first
-        else:
-            cost, cost_why = estimated_cost(library, adapter, pair)
-            score = (0, 0, gain / cost)
-            reason = (f"{adapter.name}: predicted gain {gain:.0%} ({pair.predicted_success:.0%} -> {target:.0%}) "
-                      f"for {cost_why} samples")
-        if score > best_score:
-            best, best_score, why = adapter, score, reason
-    if best is None:
-        why = (f"every adapter already used its budget on {pair.upstream} → {pair.downstream} without converging; "
-               "pass a larger --budget to resume them")
-    return best, why
-
-
 def repair(library: Library, pairs: list[PairPrediction], method: str, budget: int, *, seed: int = 0,
-           measure_episodes: int = 100, train: bool = True, log=print) -> Repair:
-    """Adapt, left to right, each pair the oracle calls not composable.
+           measure_episodes: int = 100, train: bool = True, target: float = DEFAULT_TARGET, log=print) -> Repair:
+    """Repair the plan whose adjacent pairs are ``pairs``: :func:`repair_plan` for ``auto``, else adapt, left to
+    right, each pair the oracle calls not composable with ``method``.
 
-    With ``train=False`` nothing is trained: an adaptation the zoo cannot supply goes into
-    ``missing`` as the command that makes it, and later pairs are named as if it had converged.
+    With ``train=False`` nothing is trained: for a named method, an adaptation the zoo cannot supply goes into
+    ``missing`` as the command that makes it, and later pairs are named as if it had converged; ``auto`` then
+    uses only what the zoo holds and names the next repair to train in its reasons.
     """
     choose("method", method, method_names())
+    if method == "auto":
+        return repair_plan(library, pairs, target=target, budget=budget, seed=seed, train=train,
+                           measure_episodes=measure_episodes, log=log)
     out = Repair()
     if method == "none":
         return out
+    adapter = get_adapter(method)
     for position, pair in enumerate(pairs):
         if pair.verdict == "composable":
             continue
         upstream_variant = out.variants.get(pair.upstream)
         context = plan_context(pairs, position, out.variants)
-        if method == "auto":
-            adapter, why = choose_adapter(library, pair, upstream_variant, budget, context)
-            if adapter is None:
-                out.reasons.append(f"{pair.upstream} → {pair.downstream}: {why}; kept the independent options")
-                continue
-        else:
-            adapter, why = get_adapter(method), f"{method}: chosen by the caller"
+        why = f"{method}: chosen by the caller"
         up_variant, chain = chain_of(adapter, upstream_variant, context)
         # an upstream retrained from the context's ends supersedes an earlier adaptation of it: it starts there too
         entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
         if entry is not None and made_in != chain:
-            if method != "auto":  # auto's reason says so already
-                why += context_note(made_in, chain)
+            why += context_note(made_in, chain)
             chain = made_in  # reuse the zoo's converged adaptation made in less of the context rather than train another
         if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain) is None:
             out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain))
@@ -176,8 +132,6 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
         if adaptation.converged:
             out.variants[adaptation.retrained] = adaptation.variant
             out.reasons.append(f"{pair.upstream} → {pair.downstream}: {why}")
-            if method == "auto" and adapter.retrains == "upstream":
-                follow_up(library, pair, adaptation, out, budget, seed, measure_episodes, log, context)
         else:
             out.reasons.append(f"{pair.upstream} → {pair.downstream}: {adapter.name} did not converge in {budget} steps; "
                                "kept the independent option")
@@ -193,51 +147,267 @@ def plan_context(pairs: list[PairPrediction], position: int, variants: dict[str,
     return tuple((p.upstream, variants.get(p.upstream)) for p in pairs[start:position]) or None
 
 
-def chained_fix(library: Library, pair: PairPrediction, upstream_variant: str, better_than: float,
-                context: Context | None = None) -> tuple[Adapter, float, Context | None] | None:
-    """The converged downstream adaptation in the zoo chained from the retrained upstream ``upstream_variant``,
-    measured better than ``better_than``: its adapter, measured pair success and the context it was made in; None if
-    there is none. One made in the plan's ``context`` (or a tail of it) wins over one made without, then the highest
-    measured success.
-
-    Only one made from that upstream's current policy counts (:meth:`Adapter.cached` checks the parents' hashes):
-    once the upstream is retrained, the downstream trained from its old ends is not reused."""
-    best, best_score = None, None
-    for adapter in ADAPTERS.values():
-        if adapter.retrains != "downstream":
-            continue
-        for made_in in [*context_suffixes(context), None]:
-            entry = adapter.cached(library, pair.upstream, pair.downstream, upstream_variant, made_in)
-            if entry is None or not entry.manifest["converged"]:
-                continue
-            rate = entry.manifest["after"]["measured"]["rate"]
-            score = (made_in is not None, rate)
-            if rate > better_than and (best_score is None or score > best_score):
-                best, best_score = (adapter, rate, made_in), score
-            break  # the longest context it was made in is the one that counts
-    return best
+# --- the plan-level repair ----------------------------------------------------------------------------------------
+# A repair has to raise the predicted task success by at least this much to be worth applying (noise in the estimate).
+MIN_GAIN = 0.005
+MIN_SUGGESTED_BUDGET = 20_000
 
 
-def follow_up(library: Library, pair: PairPrediction, upstream_fix: Adaptation, out: Repair, budget: int, seed: int,
-              measure_episodes: int, log, context: Context | None = None) -> None:
-    """``auto`` only: reuse a converged downstream adaptation chained from the retrained upstream, if the zoo
-    measured it better. (A method named by the caller is that method alone.)
+@dataclass
+class StepEstimate:
+    """P(a plan step's option succeeds | the plan reached it), and where the number comes from."""
 
-    A result method can leave the pair short of composable (an upstream retrained against the competence model
-    ends where the model is wrong); a downstream adaptation trained from the new upstream's ends then finishes
-    the repair. Only from the zoo: nothing is trained for it.
+    option: str
+    success: float
+    source: str  # "predicted" (the oracle, a priori) or what measured it
+
+
+@dataclass
+class Candidate:
+    """One repair the plan could make: an adapter on one of its pairs, cached in the zoo or to train."""
+
+    adapter: Adapter
+    pair: PairPrediction
+    position: int  # of the pair in the plan
+    upstream_variant: str | None
+    context: Context | None  # the context it was (or is to be) made in
+    variant: str
+    cost: float  # samples still to spend: 0 for a converged entry in the zoo
+    cost_why: str
+    steps: list[StepEstimate]
+    base: dict[str, str]  # the plan's variants it is applied to
+
+    @property
+    def cached(self) -> bool:
+        return self.cost == 0
+
+    @property
+    def success(self) -> float:
+        return task_success(self.steps)
+
+    @property
+    def retrained(self) -> str:
+        return self.adapter.retrained(self.pair.upstream, self.pair.downstream)
+
+
+def task_success(steps: list[StepEstimate]) -> float:
+    return float(np.prod([s.success for s in steps]))
+
+
+class PlanModel:
+    """The chooser's estimate of a plan's success: the product of its steps' conditional successes.
+
+    A step's estimate is the oracle's, a priori (each option's own recorded episodes), unless the plan runs an
+    adaptation made for the step's pair: that was measured as a pair after repair (its manifest), and the
+    downstream's conditional is the pair's measured success over the upstream's (the pair's success stands for both
+    when the upstream's estimate is below it, so the product is the measured pair's). The oracle cannot judge an
+    adaptation fairly: a result method is trained to end where the downstream's competence model predicts success,
+    so that model rates its ends highly whether or not they are good (Kinova3 RM-Support carry: 96.8 % predicted,
+    60.0 % measured), and a downstream retrained from a retrained upstream's ends is predicted below the upstream's
+    repair alone and measured far above it (87.6 % against 91.5 %).
     """
-    measured = upstream_fix.after.get("measured") or {}
-    if not measured.get("n"):
-        return  # the upstream's repair was not measured: nothing to compare the chained pair with
-    alone = measured["rate"]
-    chained = chained_fix(library, pair, upstream_fix.variant, alone, context)
-    if chained is None:
-        return
-    adapter, rate, made_in = chained
-    adaptation = adapter.adapt(library, pair.upstream, pair.downstream, budget, seed=seed, upstream_variant=upstream_fix.variant,
-                               context=made_in, measure_episodes=measure_episodes, log=log)
-    out.adaptations.append(adaptation)
-    out.variants[adaptation.retrained] = adaptation.variant
-    out.reasons.append(f"{pair.upstream} → {pair.downstream}: then {adapter.name} from the adapted {pair.upstream}, already in "
-                       f"the zoo: measured pair success {rate:.0%} against {alone:.0%} with {upstream_fix.method} alone")
+
+    def __init__(self, library: Library, pairs: list[PairPrediction], seed: int = 0):
+        self.library, self.pairs = library, pairs
+        self.options = [pairs[0].upstream, *(p.downstream for p in pairs)]
+        self.oracle = library.oracle(seed=seed)
+        self._records: dict[tuple[str, str | None], object] = {}  # one record per entry: the oracle fits each once
+        self._steps: dict[tuple, list[StepEstimate]] = {}
+
+    def record(self, option: str, variant: str | None):
+        key = (option, variant)
+        if key not in self._records:
+            self._records[key] = self.library.record(option, variant)
+        return self._records[key]
+
+    def steps(self, variants: dict[str, str]) -> list[StepEstimate]:
+        key = tuple(sorted(variants.items()))
+        if key not in self._steps:
+            self._steps[key] = self._estimate(variants)
+        return list(self._steps[key])
+
+    def _estimate(self, variants: dict[str, str]) -> list[StepEstimate]:
+        prefix, _ = self.oracle.chain([self.record(o, variants.get(o)) for o in self.options])
+        steps = [StepEstimate(self.options[0], prefix[0], "predicted")]
+        for k in range(1, len(prefix)):
+            steps.append(StepEstimate(self.options[k], prefix[k] / prefix[k - 1] if prefix[k - 1] > 0 else 0.0,
+                                      "predicted"))
+        for position, pair in enumerate(self.pairs):
+            evidence = self.pair_entry(pair, variants)
+            measured = evidence.manifest.get("after", {}).get("measured", {}) if evidence is not None else {}
+            if measured.get("n"):
+                rate, source = measured["rate"], f"measured {measured['rate']:.1%} as a pair with {evidence.name}"
+                upstream = steps[position].success
+                if rate <= upstream:
+                    steps[position + 1] = StepEstimate(pair.downstream, rate / upstream, source)
+                else:  # the upstream succeeds more often than its estimate: the pair's rate stands for both
+                    steps[position] = StepEstimate(pair.upstream, rate, source)
+                    steps[position + 1] = StepEstimate(pair.downstream, 1.0, source)
+        return steps
+
+    def pair_entry(self, pair: PairPrediction, variants: dict[str, str]) -> ZooEntry | None:
+        """The adapted entry that repaired ``pair`` in ``variants``: the downstream's if it was made for this pair
+        (it was measured with whatever upstream it chains from), else the upstream's."""
+        for option in (pair.downstream, pair.upstream):
+            variant = variants.get(option)
+            if variant is not None:
+                entry = self.library.entry(option, variant)
+                if entry.manifest.get("pair") == [pair.upstream, pair.downstream]:
+                    return entry
+        return None
+
+    def ceiling(self) -> float:
+        """The most the chooser's model lets repairs reach: every option at its own-origin success."""
+        return float(np.prod([self.record(o, None).own_success() for o in self.options]))
+
+    def valid(self, variants: dict[str, str]) -> dict[str, str]:
+        """``variants`` without the entries made from policies the plan no longer runs (a retrained option before
+        them, or a context that is not the plan's), repeated until none is dropped."""
+        variants = dict(variants)
+        while True:
+            stale = [o for o, v in variants.items() if not self._made_for(self.library.entry(o, v), variants)]
+            if not stale:
+                return variants
+            for option in stale:
+                del variants[option]
+
+    def _made_for(self, entry: ZooEntry, variants: dict[str, str]) -> bool:
+        m = entry.manifest
+        adapter, (upstream, downstream) = ADAPTERS[m["method"]], m["pair"]
+        position = next((i for i, p in enumerate(self.pairs) if (p.upstream, p.downstream) == (upstream, downstream)), None)
+        if position is None:
+            return False
+        made_in = as_context(m.get("context"))
+        plan = plan_context(self.pairs, position, variants)
+        if made_in is not None and made_in not in context_suffixes(plan):
+            return False
+        if adapter.retrains == "downstream" and m.get("upstream_variant") != variants.get(upstream):
+            return False
+        return adapter.cached(self.library, upstream, downstream, m.get("upstream_variant"), made_in) is not None
+
+
+def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, train: bool) -> list[Candidate]:
+    """Every adapter on every pair of the plan: each converged entry the zoo has for it as the plan would run it, and
+    (with ``train``) one to train in the whole plan context, if its estimated cost fits ``budget_left``."""
+    library, out = model.library, []
+    for position, pair in enumerate(model.pairs):
+        context = plan_context(model.pairs, position, variants)
+        for adapter in ADAPTERS.values():
+            up_variant = variants.get(pair.upstream) if adapter.retrains == "downstream" else None
+            made = [*context_suffixes(context), None]
+            for made_in in made:
+                entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, made_in)
+                if entry is None or not entry.manifest["converged"]:
+                    continue
+                trial = model.valid(variants | {entry.option: entry.name})
+                if trial.get(entry.option) == entry.name:
+                    out.append(Candidate(adapter, pair, position, up_variant, made_in, entry.name, 0, "in the zoo",
+                                         model.steps(trial), variants))
+            name = adapter.variant(pair.upstream, pair.downstream, up_variant, context)
+            if not train or adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget_left, context):
+                continue  # cached already (above), or failed within this budget: a larger --budget resumes it
+            cost, cost_why = estimated_cost(library, adapter, pair)
+            if cost > budget_left:
+                continue
+            steps = model.steps(model.valid(variants))
+            for k, option in ((position, pair.upstream), (position + 1, pair.downstream)):
+                if k == position + 1 or adapter.retrains == "upstream":  # a repaired pair: both at their own success
+                    steps[k] = StepEstimate(option, model.record(option, None).own_success(), "its own success, once repaired")
+            out.append(Candidate(adapter, pair, position, up_variant, context, name, cost, cost_why, steps, variants))
+    return out
+
+
+def reach(model: PlanModel, candidate: Candidate) -> float:
+    """What a cached repair leads to, one more cached repair ahead: a result method is judged with the downstream
+    adaptation the zoo has chained from it (an upstream ending in new places is often finished by one)."""
+    after = candidates(model, candidate_variants(model, candidate), 0, False)
+    return max([candidate.success, *(c.success for c in after if c.cached)])
+
+
+def candidate_variants(model: PlanModel, candidate: Candidate) -> dict[str, str]:
+    return model.valid(candidate.base | {candidate.retrained: candidate.variant})
+
+
+def describe_candidate(c: Candidate, before: float) -> str:
+    where = f" (made after {context_path(c.context)})" if c.context else ""
+    source = c.steps[c.position + 1].source
+    cost = ("in the zoo" if c.cached
+            else f"{c.cost_why} samples, {(c.success - before) * 100 / c.cost * 1e4:.1f} points per 10 k samples")
+    return (f"{c.pair.upstream} → {c.pair.downstream}: {c.adapter.name}{where}, {cost}: predicted task success "
+            f"{before:.1%} → {c.success:.1%} ({c.pair.downstream} {source})")
+
+
+def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float = DEFAULT_TARGET, budget: int = 0,
+                seed: int = 0, train: bool = True, measure_episodes: int = 100, log=print) -> Repair:
+    """Repair the plan whose adjacent pairs are ``pairs`` until its predicted success reaches ``target``.
+
+    Greedy, weakest link first: each round applies the repair with the largest predicted gain in task success
+    (:class:`PlanModel`) among the converged ones in the zoo, which cost nothing; when none raises it, the one
+    with the largest predicted gain per sample among those to train (``train``), each trained in the whole plan's
+    context within what is left of ``budget`` env steps. Stops at the target, when nothing raises the prediction
+    or when the budget is spent; every decision goes into ``reasons``. With ``train``, a target above what the
+    options can reach (:meth:`PlanModel.ceiling`) is refused before anything is trained."""
+    if not 0 < target <= 1:
+        raise RetreadError(f"--target {target} is not a task success rate; pass a number in (0, 1], e.g. --target 0.9")
+    out, model = Repair(), PlanModel(library, pairs, seed)
+    ceiling = model.ceiling()
+    if train and target > ceiling:
+        weakest = min(model.options, key=lambda o: model.record(o, None).own_success())
+        raise RetreadError(
+            f"a task success of {target:.0%} is beyond these options: their own-origin success rates multiply to "
+            f"{ceiling:.1%}, and a repair makes a pair at best as good as its two options; pass --target "
+            f"{np.floor(ceiling * 100) / 100:.2f} or less, or retrain the weakest option ({weakest}) first "
+            f"(`retread train {weakest} --domain {library.domain.name}`)")
+    variants: dict[str, str] = {}
+    spent, tried = 0, set()
+    now = task_success(model.steps(variants))
+    while now < target:
+        # each repair is tried once: one that another later replaces is not brought back, so the loop ends
+        pool = [c for c in candidates(model, variants, budget - spent, train) if c.variant not in tried]
+        cached = [(reach(model, c), c) for c in pool if c.cached]
+        cached = [(r, c) for r, c in cached if r >= now + MIN_GAIN]
+        trainable = [c for c in pool if not c.cached and c.success >= now + MIN_GAIN]
+        best = (max(cached, key=lambda rc: rc[0])[1] if cached
+                else max(trainable, key=lambda c: (c.success - now) / c.cost, default=None))
+        if best is None:
+            out.reasons.append(_stop_reason(model, variants, now, target, budget, spent, train, seed))
+            break
+        tried.add(best.variant)
+        # a cached entry is asked for with the budget it was made with; a new one may use what is left
+        run_budget = library.entry(best.retrained, best.variant).manifest["budget"] if best.cached else budget - spent
+        adaptation = best.adapter.adapt(library, best.pair.upstream, best.pair.downstream, run_budget, seed=seed, upstream_variant=best.upstream_variant, context=best.context,
+                                        measure_episodes=measure_episodes, log=log)
+        out.adaptations.append(adaptation)
+        if not adaptation.cached:
+            spent += adaptation.samples
+        if not adaptation.converged:
+            out.reasons.append(f"{describe_candidate(best, now)}; did not converge in {adaptation.samples} samples, not used")
+            continue
+        after = candidate_variants(model, best)
+        replaced = [v for o, v in variants.items() if after.get(o) != v]
+        out.reasons.append(describe_candidate(best, now) + (f"; replaces {', '.join(replaced)}" if replaced else ""))
+        variants = after
+        now = task_success(model.steps(variants))
+    else:
+        out.reasons.append(f"predicted task success {now:.1%} reaches the target {target:.0%}"
+                           + (f" ({spent} samples trained)" if spent else ""))
+    out.variants = variants
+    out.estimates = list(zip(model.steps({}), model.steps(variants)))
+    return out
+
+
+def _stop_reason(model: PlanModel, variants: dict[str, str], now: float, target: float, budget: int, spent: int,
+                 train: bool, seed: int) -> str:
+    said = f"predicted task success {now:.1%}, below the target {target:.0%}"
+    if target > model.ceiling():
+        said += f" (above the {model.ceiling():.1%} these options reach at their own success)"
+    nxt = max((c for c in candidates(model, variants, 10**12, True) if not c.cached and c.success >= now + MIN_GAIN),
+              key=lambda c: (c.success - now) / c.cost, default=None)
+    if nxt is None:
+        return f"{said}: no repair in the zoo or to train raises it"
+    # twice the estimate: a warm start's share is a guess until the zoo has measured one
+    command = nxt.adapter.command(model.library, nxt.pair.upstream, nxt.pair.downstream,
+                                  max(int(2 * nxt.cost), MIN_SUGGESTED_BUDGET), seed, nxt.upstream_variant, nxt.context)
+    if train:
+        return f"{said}: the next repair ({describe_candidate(nxt, now)}) needs more than the {budget - spent} samples left of --budget {budget}"
+    return f"{said}: the zoo has no more repairs that raise it; the next to train is `{command}` ({describe_candidate(nxt, now)})"

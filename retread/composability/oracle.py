@@ -18,7 +18,10 @@ through the chain with each option's recorded start -> end pairs
 
 from __future__ import annotations
 
+import hashlib
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
@@ -29,6 +32,7 @@ from retread.composability.distance import PoseIndex
 from retread.composability.sets import OptionRecord
 from retread.errors import choose
 from retread.skills.features import EE_POS, EE_QUAT, FeatureView
+from retread.skills.io import atomic_path
 
 Embedding = Callable[[FeatureView], np.ndarray]
 # (downstream option name, features) -> (positions (N, 3), wxyz quaternions (N, 4)) in that option's frame
@@ -110,7 +114,31 @@ class _Standardiser:
 FORWARD_DRAWS_SEED = 0
 
 
+def cache_dir() -> Path:
+    """Where fitted numbers are kept between processes (``RETREAD_CACHE_DIR``, default ``~/.cache/retread``)."""
+    return Path(os.environ.get("RETREAD_CACHE_DIR") or Path.home() / ".cache" / "retread")
+
+
 def relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.ndarray:
+    """:func:`fit_relevance_weights`, kept on disk by a hash of its inputs: the fit is most of a prediction's time
+    (a second or more per option), and the zoo's episodes rarely change."""
+    key = hashlib.sha256(np.ascontiguousarray(standardised, dtype=np.float64).tobytes()
+                         + np.ascontiguousarray(success, dtype=np.float64).tobytes()).hexdigest()
+    file = cache_dir() / "relevance" / f"{key}.npy"
+    try:
+        return np.load(file)
+    except (OSError, ValueError):  # not cached yet, or a broken cache file: fit again
+        weights = fit_relevance_weights(standardised, success)
+    try:
+        with atomic_path(file) as tmp:
+            with open(tmp, "wb") as f:
+                np.save(f, weights)
+    except OSError:  # a read-only home still predicts, only slower
+        pass
+    return weights
+
+
+def fit_relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.ndarray:
     """Per-dimension weights in [0, 1]: how strongly each standardised start dimension predicts success.
 
     Unweighted, every embedding dimension counts the same, so a k-NN query in 14
@@ -151,6 +179,10 @@ class CompetenceModel:
                         else np.ones(standardised.shape[1]))
         self.tree = cKDTree(standardised * self.weights)
         self.k = min(k, len(self.success))
+        # the recorded starts' reach: 99 % of them have another start this close (unweighted standardised space)
+        self.start_tree = cKDTree(standardised)
+        gaps = self.start_tree.query(standardised, k=2)[0][:, 1] if len(standardised) > 1 else np.zeros(1)
+        self.support_radius = float(np.quantile(gaps, 0.99))
         ok = episodes.extras["success"]
         self.success_tree = cKDTree(standardised[ok]) if ok.any() else None
         self.success_ends = episodes.extras["end_features"][ok]
@@ -158,6 +190,12 @@ class CompetenceModel:
     def predict(self, embedded: np.ndarray) -> np.ndarray:
         _, idx = self.tree.query(self.standardise(embedded) * self.weights, k=self.k)
         return self.success[idx.reshape(len(embedded), -1)].mean(axis=1)
+
+    def covers(self, embedded: np.ndarray, factor: float = 2.0) -> np.ndarray:
+        """Whether each start lies among the recorded ones: within ``factor`` times :attr:`support_radius` of one.
+        Outside, :meth:`predict` only extrapolates from whichever recorded cluster is nearest."""
+        distance = self.start_tree.query(self.standardise(embedded), k=1)[0]
+        return distance <= factor * self.support_radius
 
     def forward(self, embedded: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Where o_j would end from here: the end of one of the k nearest recorded successful episodes, drawn at random.
@@ -278,10 +316,10 @@ class Oracle:
             verdict = "composable" if usable and estimates[self.estimator].overlap >= self.threshold else "not composable"
         return PairPrediction(upstream.name, downstream.name, estimates, self.estimator, verdict, len(ends))
 
-    def sequence(self, records: Sequence[OptionRecord]) -> SequencePrediction:
-        """Predicted success of running ``records`` in order from the first one's origin set."""
+    def chain(self, records: Sequence[OptionRecord]) -> tuple[list[float], np.ndarray]:
+        """Predicted success after each option of ``records`` run in order from the first one's origin set, and the
+        weight (predicted success of the rest of the chain) of each of the first option's successful ends."""
         first = records[0]
-        first_outcomes = first.result.extras["success"].astype(float)
         ends = first.successful_ends().features
         weights = np.ones(len(ends))
         prefix = [first.own_success()]
@@ -296,6 +334,12 @@ class Oracle:
             prefix.append(first.own_success() * float(weights.mean()))
             if position < len(records) - 1 and model.success_tree is not None:
                 ends = model.forward(embedded, draws)
+        return prefix, weights
+
+    def sequence(self, records: Sequence[OptionRecord]) -> SequencePrediction:
+        """Predicted success of running ``records`` in order from the first one's origin set."""
+        prefix, weights = self.chain(records)
+        first_outcomes = records[0].result.extras["success"].astype(float)
         rng = np.random.default_rng(self.seed)
         n_first, n_ends = len(first_outcomes), len(weights)
         boot = np.empty(self.bootstrap)

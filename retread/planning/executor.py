@@ -28,9 +28,20 @@ class EpisodeReport:
     end_reason: str = ""
 
 
+#: an option predicted to succeed less often than this from where the plan stands is not launched
+MIN_COMPETENCE = 0.05
+
+
 class Executor:
-    def __init__(self, library: Library, task: str, variants: dict[str, str | None] | None = None, max_replans: int = 2):
-        self.library, self.task, self.max_replans = library, task, max_replans
+    """Runs a task's plan episode by episode; before each option after the first it asks the option's competence model
+    (:class:`~retread.composability.oracle.CompetenceModel`) whether it can succeed from the current state. One
+    predicted to fail (below ``min_competence``) or asked to start where none of its recorded episodes started is
+    not launched blind: the executor replans, and ends the episode when the plan from there starts with that
+    same option again (nothing can recover)."""
+
+    def __init__(self, library: Library, task: str, variants: dict[str, str | None] | None = None, max_replans: int = 2,
+                 min_competence: float = MIN_COMPETENCE):
+        self.library, self.task, self.max_replans, self.min_competence = library, task, max_replans, min_competence
         self.domain = library.domain
         self.variants = variants or {}
         self.first_plan = htn.plan(task, {f: False for f in htn.task_facts(task)})
@@ -38,6 +49,17 @@ class Executor:
         needed = dict.fromkeys(step.option for step in self.first_plan)
         self.policies = {name: library.option(name, self.variants.get(name)).policy for name in needed}
         self.runner = ChainRunner(self.domain, list(self.policies))
+        oracle = library.oracle()
+        self.competence = {name: oracle.competence(library.record(name, self.variants.get(name))) for name in needed}
+
+    def launch_check(self, option: str) -> str:
+        """Why ``option`` is not launched from the simulator's current state ("" if it is)."""
+        model = self.competence[option]
+        embedded = self.domain.oracle_embedding(self.domain.layout.view(self.runner.sim.features()[None]))
+        if not model.covers(embedded)[0]:
+            return "outside the starts its episodes cover"
+        predicted = float(model.predict(embedded)[0])
+        return f"predicted to succeed {predicted:.0%} from here" if predicted < self.min_competence else ""
 
     def facts(self) -> dict[str, bool]:
         return self.domain.facts(self.runner.sim.features())
@@ -45,10 +67,22 @@ class Executor:
     def run_episode(self, seed: int) -> EpisodeReport:
         report = EpisodeReport(seed, False)
         plan, start, step_seed = list(self.first_plan), OwnOrigin(), seed
+        held_back = ""  # the option last held back by :meth:`launch_check`
         while True:
             for step in plan:
                 if step.option not in self.policies:
                     raise RetreadError(f"plan step {step} has no trained option; run `retread train {step.option} --domain {self.domain.name}`")
+                why = "" if step_seed is not None else self.launch_check(step.option)
+                if why:
+                    if step.option == held_back:
+                        report.end_reason = f"{step.option}: {why}, and no other option can recover; ended early"
+                        return report
+                    held_back = step.option
+                    state = self.runner.sim.get_state()
+                    features = self.runner.sim.features()
+                    outcome = StepOutcome(step.option, False, "held back: " + why, 0, features, features, state)
+                    report.steps.append(outcome)
+                    break
                 outcome = self.runner.run_option(step.option, self.policies[step.option], start=start, seed=step_seed)
                 start, step_seed = Continue(), None
                 report.steps.append(outcome)

@@ -45,8 +45,7 @@ def initial_facts(task: str) -> dict[str, bool]:
 
 
 def make_oracle(library: Library, *, estimator: str = "competence", threshold: float = 0.8, seed: int = 0) -> Oracle:
-    domain = library.domain
-    return Oracle(domain.oracle_embedding, pose=domain.start_pose, estimator=estimator, threshold=threshold, seed=seed)
+    return library.oracle(estimator=estimator, threshold=threshold, seed=seed)
 
 
 @validated

@@ -8,8 +8,8 @@ from typing import Callable
 import numpy as np
 
 from retread.adaptation.library import Library
-from retread.adaptation.selection import Repair, method_names, repair
-from retread.errors import choose, validated
+from retread.adaptation.selection import DEFAULT_TARGET, Repair, method_names, repair
+from retread.errors import RetreadError, choose, validated
 from retread.planning.executor import EpisodeReport, Executor
 from retread.planning.pool import spawn_pool
 from retread.planning.predict import DEFAULT_DOMAIN, TaskPrediction, predict
@@ -91,21 +91,26 @@ def plan_and_execute(
     estimator: str = "competence",
     threshold: float = 0.8,
     max_replans: int = 2,
-    budget: int = 50_000,
+    budget: int = 0,
+    target: float = DEFAULT_TARGET,
     workers: int = 1,
     on_episode: Callable[[int, EpisodeReport], None] | None = None,
     log: Callable[[str], None] = print,
 ) -> RunReport:
     """Plan ``task``, predict it, repair what is not composable with ``method``, run ``episodes`` episodes, report.
 
-    Repairs reuse cached adaptations from the zoo; missing ones are trained within ``budget`` env steps each.
+    Repairs reuse cached adaptations from the zoo; with ``budget`` > 0, missing ones are trained within that many
+    env steps (``auto``: for the whole plan, until its predicted success reaches ``target``; a named method: each).
     Episode ``e`` runs with seed ``seed + e`` whatever ``workers`` is, so the report is the same for any
     worker count; ``workers > 1`` runs chunks of episodes on a process pool, one simulator per worker.
     """
     choose("method", method, method_names())
     independent = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed)
     library = Library.of(domain)
-    fixes = repair(library, independent.pairs, method, budget, seed=seed, log=log)
+    fixes = repair(library, independent.pairs, method, budget, seed=seed, train=budget > 0, target=target, log=log)
+    if fixes.missing:
+        raise RetreadError(f"{method} needs adaptations the zoo does not have: "
+                           + "; ".join(f"`{c}`" for c in fixes.missing) + " (or pass --budget to train them here)")
     prediction = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed, variants=fixes.variants) if fixes.variants else independent
     report = RunReport(task, library.domain.name, method, independent, prediction, fixes)
     seeds = [seed + e for e in range(episodes)]

@@ -487,6 +487,27 @@ def test_restore_replays_the_same_trajectory(domain, sim, option):
     np.testing.assert_allclose(np.array(again), np.array(first), atol=1e-9, rtol=0)
 
 
+def test_a_step_derives_what_a_full_forward_does(domain, sim):
+    """After a step only positions and contacts are recomputed (mj_kinematics + mj_collision); features, constraint
+    checks and observation are those of a full mj_forward of the same state, and the trajectory is the same."""
+    import mujoco
+
+    rng = np.random.default_rng(24)
+    for option in OPTIONS:
+        stage(domain, sim, option, rng)
+        for a in rng.uniform(-1, 1, (8, 7)):
+            sim.step(a)
+            stepped = sim.features(), sim.violations(), sim.observation(), sim.get_state(), sim.contacts()
+            mujoco.mj_forward(sim.m, sim.d)
+            sim._dirty = True
+            forwarded = sim.features(), sim.violations(), sim.observation(), sim.get_state(), sim.contacts()
+            assert forwarded[4] == stepped[4]  # the same contacts, at the same distances
+            np.testing.assert_array_equal(forwarded[0], stepped[0])
+            assert forwarded[1] == stepped[1]
+            np.testing.assert_array_equal(forwarded[2], stepped[2])
+            np.testing.assert_array_equal(forwarded[3], stepped[3])
+
+
 def test_state_restores_into_another_simulator(domain, sim):
     rng = np.random.default_rng(21)
     stage(domain, sim, "carry", rng)

@@ -11,11 +11,13 @@ teleport primitives the stagers use (:meth:`~Kinova3Base.solve_ik`,
 :meth:`~Kinova3Base.finish_staging`, ...). :class:`Kinova3Simulator` is the
 cup scene; :mod:`.door_simulator` the door scene.
 
-Derived data (positions, contacts) is recomputed with ``mj_forward`` after
-every step and every restore, so features are a function of the saved state
-alone: restoring a state gives back exactly the features recorded with it.
-``mj_forward`` does not touch the integration state, so this costs ~1 % and
-does not change the trajectory.
+Derived data (positions, contacts) is recomputed after every step
+(``mj_kinematics`` + ``mj_collision``: robosuite's last substep computed them
+before it integrated) and every restore (``mj_forward``), so features are a
+function of the saved state alone: restoring a state gives back exactly the
+features recorded with it. Neither touches the integration state, so the
+trajectory does not change; the rest of ``mj_forward`` (velocities, actuation,
+the constraint solve) is left to the next step, which recomputes it.
 """
 
 from __future__ import annotations
@@ -215,7 +217,8 @@ class Kinova3Base(Simulator):
     # --- derived data ----------------------------------------------------------
 
     def _after_change(self) -> None:
-        mujoco.mj_forward(self.m, self.d)
+        mujoco.mj_kinematics(self.m, self.d)
+        mujoco.mj_collision(self.m, self.d)
         self._dirty = True
 
     def _refresh(self) -> None:

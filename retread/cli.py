@@ -40,11 +40,12 @@ def _prediction_table(prediction) -> Table:
     table.add_column("pair")
     for name in ("competence", "coverage", "classifier", "connected"):
         table.add_column(f"{name}\noverlap → P(pair)", justify="right")
+    table.add_column("R_i among\nO_j's starts", justify="right")
     table.add_column("verdict")
     for pair in prediction.pairs:
         cells = [f"{e.overlap:.2f} → {_pct(e.predicted_success)}" for e in pair.estimates.values()]
         style = {"composable": "green", "not composable": "red"}.get(pair.verdict, "yellow")
-        table.add_row(f"{pair.upstream} → {pair.downstream}", *cells, f"[{style}]{pair.verdict}[/{style}]")
+        table.add_row(f"{pair.upstream} → {pair.downstream}", *cells, _pct(pair.covered), f"[{style}]{pair.verdict}[/{style}]")
     return table
 
 

@@ -8,7 +8,7 @@ import pytest
 from retread.adaptation.library import Library
 from retread.domains import get_domain
 from retread.domains.base import OwnOrigin
-from retread.planning.executor import Executor
+from retread.planning.executor import MIN_COMPETENCE, Executor
 
 DOMAIN = "kinematic"
 OPTIONS = ("reach", "grasp", "lift", "carry", "place")
@@ -31,11 +31,16 @@ def _after_reach(executor: Executor, seed: int = 3):
 
 
 @needs_zoo
-def test_an_option_is_launched_where_its_episodes_started_and_held_back_elsewhere(executor):
+def test_an_option_is_launched_where_it_is_predicted_to_succeed_and_held_back_where_not(executor):
     _after_reach(executor)
-    assert executor.launch_check("grasp") == ""  # reach ends where grasp was trained to start
-    # place's episodes start with the cup held over the target, never with the open gripper at the cup on the table
-    assert executor.launch_check("place") == "outside the starts its episodes cover"
+    assert executor.launch_check("grasp") == ""  # reach ends where grasp succeeds
+    embedded = executor.domain.oracle_embedding(executor.domain.layout.view(executor.runner.sim.features()[None]))
+    predicted = float(executor.competence["grasp"].predict(embedded)[0])
+    executor.min_competence = predicted + 0.01
+    try:
+        assert executor.launch_check("grasp") == f"predicted to succeed {predicted:.0%} from here"
+    finally:
+        executor.min_competence = MIN_COMPETENCE
 
 
 @needs_zoo

@@ -99,7 +99,8 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
 
     With ``train=False`` nothing is trained: for a named method, an adaptation the zoo cannot supply goes into
     ``missing`` as the command that makes it, and later pairs are named as if it had converged; ``auto`` then
-    uses only what the zoo holds and names the next repair to train in its reasons.
+    uses only what the zoo holds and names the next repair to train in its reasons (and in ``missing`` when the
+    zoo has nothing for the plan at all).
     """
     choose("method", method, method_names())
     if method == "auto":
@@ -370,7 +371,7 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
         best = (max(cached, key=lambda rc: rc[0])[1] if cached
                 else max(trainable, key=lambda c: (c.success - now) / c.cost, default=None))
         if best is None:
-            out.reasons.append(_stop_reason(model, variants, now, target, budget, spent, train, seed))
+            out.reasons.append(_stop_reason(model, variants, now, target, budget, spent, train, seed, out))
             break
         tried.add(best.variant)
         # a cached entry is asked for with the budget it was made with; a new one may use what is left
@@ -397,7 +398,9 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
 
 
 def _stop_reason(model: PlanModel, variants: dict[str, str], now: float, target: float, budget: int, spent: int,
-                 train: bool, seed: int) -> str:
+                 train: bool, seed: int, out: Repair) -> str:
+    """Why the repair stops short of ``target``; without ``train`` and with nothing in the zoo to use, the command of
+    the next repair to train also goes into ``out.missing``."""
     said = f"predicted task success {now:.1%}, below the target {target:.0%}"
     if target > model.ceiling():
         said += f" (above the {model.ceiling():.1%} these options reach at their own success)"
@@ -405,9 +408,11 @@ def _stop_reason(model: PlanModel, variants: dict[str, str], now: float, target:
               key=lambda c: (c.success - now) / c.cost, default=None)
     if nxt is None:
         return f"{said}: no repair in the zoo or to train raises it"
+    if train:
+        return f"{said}: the next repair ({describe_candidate(nxt, now)}) needs more than the {budget - spent} samples left of --budget {budget}"
     # twice the estimate: a warm start's share is a guess until the zoo has measured one
     command = nxt.adapter.command(model.library, nxt.pair.upstream, nxt.pair.downstream,
                                   max(int(2 * nxt.cost), MIN_SUGGESTED_BUDGET), seed, nxt.upstream_variant, nxt.context)
-    if train:
-        return f"{said}: the next repair ({describe_candidate(nxt, now)}) needs more than the {budget - spent} samples left of --budget {budget}"
+    if not variants:
+        out.missing.append(command)
     return f"{said}: the zoo has no more repairs that raise it; the next to train is `{command}` ({describe_candidate(nxt, now)})"

@@ -62,6 +62,7 @@ class PairPrediction:
     used: str
     verdict: str
     samples: int  # successful upstream end states the estimate rests on
+    covered: float = 0.0  # share of those ends among the downstream's recorded starts (:meth:`CompetenceModel.covers`)
 
     @property
     def predicted_success(self) -> float:
@@ -78,6 +79,7 @@ class PairPrediction:
             "verdict": self.verdict,
             "estimator": self.used,
             "samples": self.samples,
+            "covered": self.covered,
             "estimates": {k: {"overlap": v.overlap, "predicted_success": v.predicted_success} for k, v in self.estimates.items()},
         }
 
@@ -299,7 +301,9 @@ class Oracle:
         estimates = {}
         if len(ends) >= 2:
             view, origin = ends.view(), downstream.origin.view()
-            comp = float(np.mean(self.competence(downstream).predict(self.embed(view))))
+            model, embedded = self.competence(downstream), self.embed(view)
+            comp = float(np.mean(model.predict(embedded)))
+            covered = float(np.mean(model.covers(embedded)))
             estimates["competence"] = Estimate("competence", min(1.0, comp / max(s_down, 1e-9)), p_up * comp)
             for name, overlap in (
                 ("coverage", self.coverage(view, origin, downstream.name)),
@@ -308,13 +312,13 @@ class Oracle:
             ):
                 estimates[name] = Estimate(name, overlap, p_up * overlap * s_down)
         else:
-            estimates = {name: Estimate(name, 0.0, 0.0) for name in ESTIMATORS}
+            estimates, covered = {name: Estimate(name, 0.0, 0.0) for name in ESTIMATORS}, 0.0
         if len(ends) < self.min_samples:
             verdict = "unknown"
         else:
             usable = s_down >= self.min_downstream_success
             verdict = "composable" if usable and estimates[self.estimator].overlap >= self.threshold else "not composable"
-        return PairPrediction(upstream.name, downstream.name, estimates, self.estimator, verdict, len(ends))
+        return PairPrediction(upstream.name, downstream.name, estimates, self.estimator, verdict, len(ends), covered)
 
     def chain(self, records: Sequence[OptionRecord]) -> tuple[list[float], np.ndarray]:
         """Predicted success after each option of ``records`` run in order from the first one's origin set, and the

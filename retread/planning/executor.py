@@ -35,9 +35,8 @@ MIN_COMPETENCE = 0.05
 class Executor:
     """Runs a task's plan episode by episode; before each option after the first it asks the option's competence model
     (:class:`~retread.composability.oracle.CompetenceModel`) whether it can succeed from the current state. One
-    predicted to fail (below ``min_competence``) or asked to start where none of its recorded episodes started is
-    not launched blind: the executor replans, and ends the episode when the plan from there starts with that
-    same option again (nothing can recover)."""
+    predicted to fail (below ``min_competence``) is not launched blind: the executor replans, and ends the episode
+    when the plan from there starts with that same option again (nothing can recover)."""
 
     def __init__(self, library: Library, task: str, variants: dict[str, str | None] | None = None, max_replans: int = 2,
                  min_competence: float = MIN_COMPETENCE):
@@ -53,12 +52,13 @@ class Executor:
         self.competence = {name: oracle.competence(library.record(name, self.variants.get(name))) for name in needed}
 
     def launch_check(self, option: str) -> str:
-        """Why ``option`` is not launched from the simulator's current state ("" if it is)."""
-        model = self.competence[option]
+        """Why ``option`` is not launched from the simulator's current state ("" if it is).
+
+        Only a prediction of failure holds an option back, not a start outside its recorded ones: Kinova3 lift was
+        trained from staged grasps 0.2 mm apart, so every real grasp lies outside them, and lift still succeeds
+        from 94 % of them."""
         embedded = self.domain.oracle_embedding(self.domain.layout.view(self.runner.sim.features()[None]))
-        if not model.covers(embedded)[0]:
-            return "outside the starts its episodes cover"
-        predicted = float(model.predict(embedded)[0])
+        predicted = float(self.competence[option].predict(embedded)[0])
         return f"predicted to succeed {predicted:.0%} from here" if predicted < self.min_competence else ""
 
     def facts(self) -> dict[str, bool]:

@@ -118,7 +118,9 @@ def run_cmd(
         option = per_option.get(step.option)
         table.add_row(str(step), _pct(predicted), _interval(measured), _interval(option) if option else "not run")
     console.print(table)
-    console.print(f"task success (with replanning): {_interval(report.success)}")
+    recovered, failed = report.recovered()
+    console.print(f"task success (with replanning): {_interval(report.success)}; replanning recovered {recovered} "
+                  f"of {failed} first-pass failures")
 
 
 @app.command("repair")

@@ -16,6 +16,11 @@ from retread.planning.predict import DEFAULT_DOMAIN, TaskPrediction, predict
 from retread.stats import rate_with_interval
 
 
+def first_pass_through(episode: EpisodeReport, k: int) -> bool:
+    """Whether the episode's first ``k`` plan steps all succeeded on the first pass, before any replanning."""
+    return len(episode.steps) >= k and all(s.success for s in episode.steps[:k])
+
+
 @dataclass
 class RunReport:
     task: str
@@ -35,9 +40,14 @@ class RunReport:
         plan = self.prediction.plan
         rows = []
         for k in range(1, len(plan) + 1):
-            ok = [len(e.steps) >= k and all(s.success for s in e.steps[:k]) for e in self.episodes]
+            ok = [first_pass_through(e, k) for e in self.episodes]
             rows.append(rate_with_interval(ok))
         return rows
+
+    def recovered(self) -> tuple[int, int]:
+        """(first-pass failures that replanning turned into successes, first-pass failures)."""
+        failed = [e for e in self.episodes if not first_pass_through(e, len(self.prediction.plan))]
+        return sum(e.success for e in failed), len(failed)
 
     def per_option(self) -> dict[str, dict]:
         """Success of each option over every time it was run (including after replanning)."""
@@ -60,6 +70,7 @@ class RunReport:
                 "task_success": self.success,
                 "first_pass_prefix": self.first_pass_prefix(),
                 "per_option": self.per_option(),
+                "recovered_by_replanning": dict(zip(("successes", "of_first_pass_failures"), self.recovered())),
                 "mean_replans": float(np.mean([e.replans for e in self.episodes])) if self.episodes else 0.0,
             },
         }

@@ -161,21 +161,18 @@ def fit_relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.n
 COMPETENCE_METRICS = ("relevance", "standardised")
 
 
-class CompetenceModel:
-    """k-NN estimate of P(success | start) and of the end state, from an option's own episodes.
+class SuccessModel:
+    """k-NN estimate of P(success | start) from (embedded start, success) pairs.
 
     ``metric="relevance"`` (default) weights the standardised embedding dimensions by
-    :func:`relevance_weights` for the success estimate; ``"standardised"`` weights them
-    equally (the earlier model, kept as the ablation). End states are drawn by plain
-    standardised distance either way: what predicts success is not what predicts the end.
+    :func:`relevance_weights`; ``"standardised"`` weights them equally (the earlier model,
+    kept as the ablation).
     """
 
-    def __init__(self, record: OptionRecord, embed: Embedding, k: int = 15, metric: str = "relevance"):
+    def __init__(self, starts: np.ndarray, success: np.ndarray, k: int = 15, metric: str = "relevance"):
         choose("competence metric", metric, COMPETENCE_METRICS)
-        episodes = record.episodes
-        starts = embed(episodes.view())
         self.standardise = _Standardiser(starts)
-        self.success = episodes.extras["success"].astype(float)
+        self.success = np.asarray(success).astype(float)
         standardised = self.standardise(starts)
         self.weights = (relevance_weights(standardised, self.success) if metric == "relevance"
                         else np.ones(standardised.shape[1]))
@@ -185,9 +182,6 @@ class CompetenceModel:
         self.start_tree = cKDTree(standardised)
         gaps = self.start_tree.query(standardised, k=2)[0][:, 1] if len(standardised) > 1 else np.zeros(1)
         self.support_radius = float(np.quantile(gaps, 0.99))
-        ok = episodes.extras["success"]
-        self.success_tree = cKDTree(standardised[ok]) if ok.any() else None
-        self.success_ends = episodes.extras["end_features"][ok]
 
     def predict(self, embedded: np.ndarray) -> np.ndarray:
         _, idx = self.tree.query(self.standardise(embedded) * self.weights, k=self.k)
@@ -198,6 +192,22 @@ class CompetenceModel:
         Outside, :meth:`predict` only extrapolates from whichever recorded cluster is nearest."""
         distance = self.start_tree.query(self.standardise(embedded), k=1)[0]
         return distance <= factor * self.support_radius
+
+
+class CompetenceModel(SuccessModel):
+    """:class:`SuccessModel` of an option's own episodes, and an estimate of its end state.
+
+    End states are drawn by plain standardised distance whatever the metric: what predicts success is not what
+    predicts the end.
+    """
+
+    def __init__(self, record: OptionRecord, embed: Embedding, k: int = 15, metric: str = "relevance"):
+        episodes = record.episodes
+        starts = embed(episodes.view())
+        super().__init__(starts, episodes.extras["success"], k, metric)
+        ok = episodes.extras["success"]
+        self.success_tree = cKDTree(self.standardise(starts)[ok]) if ok.any() else None
+        self.success_ends = episodes.extras["end_features"][ok]
 
     def forward(self, embedded: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Where o_j would end from here: the end of one of the k nearest recorded successful episodes, drawn at random.

@@ -105,3 +105,11 @@ def chain_end_states(domain: Domain, options: Sequence[tuple[str, Policy]], epis
             if step.success:
                 ends[position].append(step.end_state)
     return [np.array(states) for states in ends]
+
+
+def suffix_samples(outcomes: Sequence[ChainOutcome], position: int) -> tuple[np.ndarray, np.ndarray]:
+    """From chain runs, the start features of the option at ``position`` in each run that reached it, and whether it
+    and every option after it succeeded: what suffix feasibility (F_k) is fitted on."""
+    reached = [o for o in outcomes if len(o.steps) > position]
+    starts = np.array([o.steps[position].start_features for o in reached])
+    return starts, np.array([o.success for o in reached], dtype=bool)

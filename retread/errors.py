@@ -87,7 +87,8 @@ ARGUMENTS: dict[str, Callable[[str, object], object]] = {
                      "upstream", "downstream", "upstream_variant"), _name),
     **dict.fromkeys(("ledger", "run_dir", "zoo"), _path),
     **dict.fromkeys(("resume", "publish_to_zoo", "force", "train_missing"), _flag),
-    **dict.fromkeys(("episodes", "sets", "episodes_per_set", "measure_episodes"), _count),
+    **dict.fromkeys(("episodes", "sets", "episodes_per_set"), _count),
+    "measure_episodes": _ranged(whole, 0, MAX_EPISODES),  # 0: adapt without measuring the pair
     "steps": _steps,
     "budget": _ranged(whole, 0, MAX_STEPS),  # 0: repair only from the zoo, train nothing
     "target": _ranged(finite, 0.01, 1.0),

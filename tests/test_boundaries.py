@@ -104,7 +104,7 @@ USAGE = [
     (["evaluate-option", "lift", "--domain", "kinematic", "--seed", "-1"], "--seed must be"),
     (["probe", "lift", "--domain", "kinematic", "--episodes", "0"], "--episodes must be"),
     (["probe", "lift", "--domain", "kinematic", "--seed", "-1"], "--seed must be"),
-    (["adapt", "carry", "place", "--method", "origin", "--domain", "kinematic", "--measure-episodes", "0"], "--measure-episodes must be"),
+    (["adapt", "carry", "place", "--method", "origin", "--domain", "kinematic", "--measure-episodes", "-1"], "--measure-episodes must be"),
     (["adapt", "carry", "place", "--method", "origin", "--domain", "kinematic", "--seed", "-1"], "--seed must be"),
     (["predict", "pick_place", "--domain", "kinematic", "--threshold", "inf"], "--threshold must be a finite number"),
     (["run", "--bogus"], "No such option: --bogus"),

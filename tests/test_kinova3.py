@@ -11,6 +11,8 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+
+from retread.planning import htn
 import pytest
 
 from retread.domains.base import Continue, StartDistribution
@@ -305,7 +307,7 @@ def test_facts_match_predicates(domain, sim):
     rng = np.random.default_rng(16)
     rows = [stage(domain, sim, o, rng) for o in OPTIONS] + _placed_rows(domain, sim, rng, 3)
     expected = {
-        "near": opts.near,
+        "near": lambda f: opts.near(f) | opts.holding(f),  # a held cup is near: the planner needs holding => near
         "holding": opts.holding,
         "lifted": opts.lifted,
         "above_target": opts.above_target,
@@ -318,6 +320,8 @@ def test_facts_match_predicates(domain, sim):
         for name, predicate in expected.items():
             assert facts[name] == bool(predicate(view(row)))
             seen[name] |= facts[name]
+        if facts["holding"]:  # a replan from a held cup continues the plan instead of finding the facts inconsistent
+            assert htn.plan("pick_place", facts)[0].option in ("lift", "carry", "place")
     assert all(seen.values()), seen
 
 

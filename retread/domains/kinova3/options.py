@@ -301,7 +301,9 @@ SPECS: dict[str, OptionSpec] = {
 def facts(features) -> dict[str, bool]:
     f = LAYOUT.view(np.asarray(features, dtype=np.float64))
     return {
-        "near": bool(near(f)),
+        # a held cup is near the hand: near() itself is reach's TERM (open gripper around a free cup), but the
+        # planner's facts need holding => near, else a replan from a held cup finds the facts inconsistent
+        "near": bool(near(f) | holding(f)),
         "holding": bool(holding(f)),
         "lifted": bool(lifted(f)),
         "above_target": bool(above_target(f)),

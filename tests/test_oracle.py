@@ -6,6 +6,8 @@ Every set here is built directly as a SampleSet in a small layout
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -519,6 +521,35 @@ def test_sequence_interval_contains_analytic_product(chain):
     assert [(p.upstream, p.downstream) for p in pred.pairs] == [("A", "B"), ("B", "C")]
     d = pred.to_dict()
     assert d["interval"] == [pred.low, pred.high] and d["predicted_success"] == pred.success
+
+
+def test_sequence_interval_includes_the_competence_models_error():
+    """With 300 episodes per option the competence models are noisy. Over six draws of the data the point prediction
+    spreads wider than an interval over the pushed samples alone; one that also resamples the models' episodes is
+    wider than that spread and contains the analytic truth every time."""
+    _, truth = analytic_chain()
+    points, widths = [], {0: [], 50: []}
+    for seed in range(6):
+        records = chain_records(seed=seed, n=1000)
+        records[1:] = [replace(r, episodes=r.episodes.subset(np.arange(len(r.episodes.features)) < 300)) for r in records[1:]]
+        for draws, width in widths.items():
+            pred = Oracle(embed, bootstrap=400, model_draws=draws).sequence(records)
+            width.append(pred.high - pred.low)
+            assert draws == 0 or pred.low <= truth <= pred.high, (seed, pred.low, truth, pred.high)
+        points.append(pred.success)
+    spread = 2 * 1.96 * np.std(points)
+    assert np.mean(widths[0]) < spread < np.mean(widths[50]), (widths, spread)
+
+
+def test_resampled_competence_outside_the_recorded_starts_spans_the_nearest_cluster_and_the_average():
+    rng = np.random.default_rng(23)
+    record = competence_record(rng, 2000, lambda x: (x > 0).astype(float), low=-1.0, high=1.0, stochastic=False)
+    model = CompetenceModel(record, embed)
+    inside, outside = embed(view(x_states(np.array([0.8])))), embed(view(x_states(np.array([40.0]))))
+    assert model.covers(inside)[0] and not model.covers(outside)[0]
+    assert np.all(model.predict_resampled(inside, 50, rng) == 1.0)  # the same unanimous neighbours in every draw
+    far = model.predict_resampled(outside, 50, rng)[:, 0]
+    assert model.predict(outside)[0] == 1.0 and far.min() < 0.6 < 0.9 < far.max() <= 1.0
 
 
 def test_sequence_prefix_success_is_non_increasing(chain):

@@ -13,7 +13,12 @@ The three overlap scores (coverage, classifier, connected) treat o_j as failing
 outside its origin set and succeeding inside it at its own rate; competence
 needs no such assumption. A sequence is predicted by pushing R_1 forward
 through the chain with each option's recorded start -> end pairs
-(nearest neighbour), multiplying competences, with a bootstrap interval.
+(nearest neighbour), multiplying competences. Its 95 % interval resamples the
+samples and the models: each bootstrap draw also refits every competence on its
+option's episodes resampled with replacement, and where a pushed sample lies
+outside the downstream's recorded starts (:meth:`SuccessModel.covers`) the draw
+cannot tell the nearest recorded cluster from the option's average, so it takes
+a random mix of the two.
 """
 
 from __future__ import annotations
@@ -114,6 +119,7 @@ class _Standardiser:
 
 
 FORWARD_DRAWS_SEED = 0
+RESAMPLE_NEIGHBOURS = 3  # a resampled model's k nearest are among the full model's RESAMPLE_NEIGHBOURS * k nearest
 
 
 def cache_dir() -> Path:
@@ -184,8 +190,30 @@ class SuccessModel:
         self.support_radius = float(np.quantile(gaps, 0.99))
 
     def predict(self, embedded: np.ndarray) -> np.ndarray:
-        _, idx = self.tree.query(self.standardise(embedded) * self.weights, k=self.k)
-        return self.success[idx.reshape(len(embedded), -1)].mean(axis=1)
+        return self.success[self._neighbours(embedded, self.k)].mean(axis=1)
+
+    def _neighbours(self, embedded: np.ndarray, k: int) -> np.ndarray:
+        _, idx = self.tree.query(self.standardise(embedded) * self.weights, k=k)
+        return idx.reshape(len(embedded), -1)
+
+    def predict_resampled(self, embedded: np.ndarray, draws: int, rng: np.random.Generator) -> np.ndarray:
+        """(draws, N): :meth:`predict` of ``draws`` models fitted on the episodes resampled with replacement.
+
+        A Poisson bootstrap: in each draw episode i counts c_i ~ Poisson(1) times, so the draw's k nearest are
+        the nearest recorded starts taken with those multiplicities, found among the full model's
+        ``RESAMPLE_NEIGHBOURS * k`` nearest with one tree query for every draw. Outside the recorded starts
+        (:meth:`covers`) a draw predicts a random mix of that and its episodes' overall success: nothing there
+        says whether the nearest cluster or the average applies. The relevance weights stay the full fit's
+        (cached on disk; refitting them costs a second or more per option and draw).
+        """
+        counts = rng.poisson(1.0, size=(draws, len(self.success)))
+        average = counts @ self.success / np.maximum(counts.sum(axis=1), 1)
+        wide = self._neighbours(embedded, min(len(self.success), RESAMPLE_NEIGHBOURS * self.k))
+        near = counts[:, wide]  # (draws, N, wide)
+        taken = np.clip(self.k - (np.cumsum(near, axis=2) - near), 0, near)
+        local = (taken * self.success[wide]).sum(axis=2) / np.maximum(taken.sum(axis=2), 1)
+        mix = rng.random((draws, 1))
+        return np.where(self.covers(embedded), local, mix * local + (1 - mix) * average[:, None])
 
     def covers(self, embedded: np.ndarray, factor: float = 2.0) -> np.ndarray:
         """Whether each start lies among the recorded ones: within ``factor`` times :attr:`support_radius` of one.
@@ -247,6 +275,7 @@ class Oracle:
         k: int = 10,
         rotation_weight: float = 1.0,
         bootstrap: int = 500,
+        model_draws: int = 50,
         seed: int = 0,
         competence_metric: str = "relevance",
     ):
@@ -260,6 +289,7 @@ class Oracle:
         self.k = k
         self.w = rotation_weight
         self.bootstrap = bootstrap
+        self.model_draws = model_draws
         self.seed = seed
         self._competence: list[tuple[OptionRecord, CompetenceModel]] = []
 
@@ -333,9 +363,16 @@ class Oracle:
     def chain(self, records: Sequence[OptionRecord]) -> tuple[list[float], np.ndarray]:
         """Predicted success after each option of ``records`` run in order from the first one's origin set, and the
         weight (predicted success of the rest of the chain) of each of the first option's successful ends."""
+        prefix, weights, _ = self._push(records, 0, None)
+        return prefix, weights
+
+    def _push(self, records: Sequence[OptionRecord], model_draws: int, resample: np.random.Generator | None):
+        """:meth:`chain`, and the weights again under ``model_draws`` resampled competence models
+        (:meth:`SuccessModel.predict_resampled`), shape (model_draws, ends)."""
         first = records[0]
         ends = first.successful_ends().features
         weights = np.ones(len(ends))
+        drawn = np.ones((model_draws, len(ends)))
         prefix = [first.own_success()]
         draws = np.random.default_rng(FORWARD_DRAWS_SEED)  # part of the estimate, so not the bootstrap's seed
         for position, record in enumerate(records[1:], start=1):
@@ -345,21 +382,26 @@ class Oracle:
             model = self.competence(record)
             embedded = self.embed(first.layout.view(ends))
             weights = weights * model.predict(embedded)
+            if model_draws:
+                drawn = drawn * model.predict_resampled(embedded, model_draws, resample)
             prefix.append(first.own_success() * float(weights.mean()))
             if position < len(records) - 1 and model.success_tree is not None:
                 ends = model.forward(embedded, draws)
-        return prefix, weights
+        return prefix, weights, drawn
 
     def sequence(self, records: Sequence[OptionRecord]) -> SequencePrediction:
-        """Predicted success of running ``records`` in order from the first one's origin set."""
-        prefix, weights = self.chain(records)
-        first_outcomes = records[0].result.extras["success"].astype(float)
+        """Predicted success of running ``records`` in order from the first one's origin set; the interval's draw b
+        resamples the first option's outcomes, the pushed samples and (model draw b mod ``model_draws``) the
+        competence models' episodes."""
         rng = np.random.default_rng(self.seed)
+        prefix, weights, drawn = self._push(records, self.model_draws, rng)
+        first_outcomes = records[0].result.extras["success"].astype(float)
         n_first, n_ends = len(first_outcomes), len(weights)
         boot = np.empty(self.bootstrap)
         for b in range(self.bootstrap):
             p_first = first_outcomes[rng.integers(n_first, size=n_first)].mean()
-            chain = weights[rng.integers(n_ends, size=n_ends)].mean() if n_ends else 0.0
+            model = drawn[b % len(drawn)] if len(drawn) else weights
+            chain = model[rng.integers(n_ends, size=n_ends)].mean() if n_ends else 0.0
             boot[b] = p_first * chain
         pairs = [self.pair(a, b) for a, b in zip(records, records[1:])]
         low, high = np.quantile(boot, [0.025, 0.975])

@@ -208,7 +208,7 @@ def probe_cmd(
 def adapt_cmd(
     upstream: str,
     downstream: str,
-    method: str = typer.Option(..., help="origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support or rm-support-finetune"),
+    method: str = typer.Option(..., help="origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune or rm-suffix-finetune"),
     domain: str = DomainOpt,
     budget: int = typer.Option(50_000, help="env steps the retraining may use"),
     seed: int = typer.Option(0),
@@ -216,23 +216,30 @@ def adapt_cmd(
     after: Optional[str] = typer.Option(None, help="the options (or adapted entries) run before UPSTREAM in the plan, "
                                                    "comma-separated, e.g. reach,grasp,lift: the adapter trains from where "
                                                    "the plan really leaves them"),
+    then: Optional[str] = typer.Option(None, help="the options (or adapted entries) run after DOWNSTREAM in the plan, "
+                                                  "comma-separated, e.g. place (rm-suffix-finetune: UPSTREAM is trained "
+                                                  "to end where they all succeed)"),
     measure_episodes: int = typer.Option(200, help="episodes to measure pair success before and after"),
     force: bool = typer.Option(False, help="publish even an adaptation that measures below the zoo entry it replaces"),
 ):
     """Adapt the pair UPSTREAM -> DOWNSTREAM with METHOD (cached in the zoo)."""
-    from retread.adaptation.adapters import get_adapter, parse_context
+    from retread.adaptation.adapters import context_path, get_adapter, parse_context
     from retread.adaptation.library import Library
 
     adapter = get_adapter(method)
     library = Library.of(domain)
     context = parse_context(library, after) if after else None
+    rest = parse_context(library, then, "--then") if then else None
     result = adapter.adapt(library, upstream, downstream, budget, seed=seed, upstream_variant=upstream_variant,
-                           context=context, measure_episodes=measure_episodes, force=force, progress=sys.stdout.isatty())
+                           context=context, measure_episodes=measure_episodes, force=force, progress=sys.stdout.isatty(),
+                           then=rest)
     state = "converged" if result.converged else "NOT converged (kept as partial, never used as converged)"
     console.print(f"{result.variant}: {state}, {result.samples} samples{' (cached)' if result.cached else ''}")
     for when in ("before", "after"):
         q = getattr(result, when)
         console.print(f"  {when:6s} predicted {_pct(q['predicted'])}  measured {_interval(q['measured'])}  ({q['verdict']})")
+        if "suffix_measured" in q:
+            console.print(f"  {'':6s} with {context_path(rest)} after it: measured {_interval(q['suffix_measured'])}")
 
 
 @app.command("evaluate-option")

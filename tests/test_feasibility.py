@@ -73,15 +73,69 @@ def test_suffix_feasibility_recovers_a_known_answer():
     grid = np.array([(x, y) for x in g for y in g])
     queries = np.hstack([grid, rng.normal(0, 5, (len(grid), 3))])
     error = np.abs(model.predict(queries) - truth(queries))
-    assert error.mean() < 0.06 and np.quantile(error, 0.95) < 0.2, (error.mean(), np.quantile(error, 0.95))
+    assert error.mean() < 0.04 and np.quantile(error, 0.95) < 0.12, (error.mean(), np.quantile(error, 0.95))
     # held-out chains: ranked almost as well as the truth ranks them, and calibrated (Brier near the truth's)
     test_starts, test_success = suffix_samples(synthetic_chains(3000, rng), 1)
     predicted, true = model.predict(test_starts), truth(test_starts)
-    assert roc_auc_score(test_success, predicted) > roc_auc_score(test_success, true) - 0.02
+    assert roc_auc_score(test_success, predicted) > roc_auc_score(test_success, true) - 0.01
     brier = lambda p: float(np.mean((p - test_success) ** 2))  # noqa: E731
-    assert brier(predicted) < brier(true) + 0.01
+    assert brier(predicted) < brier(true) + 0.005
 
 
 def test_suffix_feasibility_needs_a_rollout_that_reached_the_suffix():
     with pytest.raises(ValueError, match="at least one rollout"):
         SuffixFeasibility(np.zeros((0, 2)), np.zeros(0, dtype=bool))
+
+
+# --- the suffix result method on the kinematic domain ------------------------------------------------------------
+import shutil  # noqa: E402
+
+import retread.adaptation.adapters as adapters_module  # noqa: E402
+from retread.adaptation.adapters import get_adapter  # noqa: E402
+from retread.adaptation.library import Library  # noqa: E402
+from retread.domains import get_domain  # noqa: E402
+from retread.errors import RetreadError  # noqa: E402
+from tiny import tiny_config  # noqa: E402
+
+OPTIONS = ("reach", "grasp", "lift", "carry", "place")
+SHIPPED = get_domain("kinematic").zoo_dir
+needs_zoo = pytest.mark.skipif(not all((SHIPPED / o / "manifest.json").exists() for o in OPTIONS),
+                               reason="kinematic zoo not trained")
+
+
+def rollouts_config(*args, **kwargs):
+    """The tiny config with enough plan rollouts for F_k to vary (the rollouts are the result episodes' number)."""
+    config = tiny_config(*args, **kwargs)
+    config.result_episodes = 30
+    return config
+
+
+@pytest.fixture
+def library(tmp_path, monkeypatch):
+    for option in OPTIONS:
+        shutil.copytree(SHIPPED / option, tmp_path / "zoo" / option)
+    monkeypatch.setattr(adapters_module, "option_config", rollouts_config)
+    monkeypatch.chdir(tmp_path)  # run directories go under runs/ here
+    return Library.of("kinematic", zoo=tmp_path / "zoo")
+
+
+@needs_zoo
+def test_the_suffix_method_fine_tunes_the_upstream_against_the_rest_of_the_plan_and_resumes_on_its_rollouts(library):
+    adapter, context, then = get_adapter("rm-suffix-finetune"), (("grasp", None),), (("place", None),)
+    adapted = adapter.adapt(library, "lift", "carry", 400, context=context, then=then, measure_episodes=3,
+                            log=lambda _: None)
+    assert adapted.variant == "lift__rm-suffix-finetune__grasp-lift-carry-place" and adapted.retrained == "lift"
+    manifest = adapted.entry.manifest
+    assert manifest["then"] == [["place", None]] and "--after grasp --then place" in manifest["command"]
+    assert {o: manifest["parents"][o] for o in ("grasp", "lift", "carry", "place")} == \
+        {o: library.entry(o).manifest["files"]["model.zip"] for o in ("grasp", "lift", "carry", "place")}
+    for when in ("before", "after"):  # the pair as the plan runs it, and the pair with the rest of the plan after it
+        assert manifest[when]["measured"]["n"] == 3 and manifest[when]["suffix_measured"]["n"] == 3
+    with np.load(f"runs/kinematic/{adapted.variant}-seed0/suffix_rollouts.npz") as saved:
+        assert len(saved["downstream_starts"]) == len(saved["success"]) > 0 and len(saved["made_from"]) == 4
+    assert adapter.adapt(library, "lift", "carry", 400, context=context, then=then, measure_episodes=3,
+                         log=lambda _: None).cached
+    # another suffix is another adaptation; methods that do not plan ahead refuse one
+    assert adapter.variant("lift", "carry", None, context) != adapted.variant
+    with pytest.raises(RetreadError, match="--then is for rm-suffix-finetune"):
+        get_adapter("rm-support-finetune").adapt(library, "lift", "carry", 400, then=then, log=lambda _: None)

@@ -9,6 +9,8 @@
 - ``rm-density``      (paper) ... at the O_j sample with the most neighbours
 - ``rm-support``      (ours)  new o_i trained to end anywhere o_j's competence model predicts success
 - ``rm-support-finetune`` (ours) the same, warm-started from o_i's own policy
+- ``rm-suffix-finetune`` (ours) o_i warm-started, trained to end where the rest of the plan (o_j and the options
+                            after it, ``then``) succeeds, as measured by rollouts of the plan (:mod:`feasibility`)
 
 The adapted option is stored in the zoo like an independent one, with a
 manifest naming method, pair, budget, samples and parent hashes; asking again
@@ -39,13 +41,15 @@ import numpy as np
 from retread.adaptation.goals import GOALS
 from retread.adaptation.library import Library
 from retread.adaptation.tasks import GoalPoseTask, SupportTask
+from retread.composability.feasibility import SuffixFeasibility
 from retread.composability.oracle import Oracle
 from retread.composability.sets import OptionRecord
 from retread.domains.base import Mixture, OwnOrigin, StatePool
-from retread.domains.chain import chain_end_states, measure_chain
+from retread.domains.chain import chain_end_states, measure_chain, suffix_samples
 from retread.domains.training import default_run_dir, option_config, option_job
 from retread.errors import RetreadError, choose, validated
 from retread.registrations import remember
+from retread.skills.features import FeatureView
 from retread.skills.io import exclusive_dir, write_json_atomic, write_npz_atomic
 from retread.skills.training import TrainingJob, TrainResult, has_checkpoint, train
 from retread.skills.zoo import ZooEntry, adapted_dir, publish, read_entry
@@ -69,6 +73,7 @@ class Adaptation:
     note: str = ""
     upstream_variant: str | None = None  # the adapted upstream this pair chains from, if any
     context: "Context | None" = None  # the options run before the upstream, as (option, variant)
+    then: "Context | None" = None  # the options run after the downstream (methods that plan ahead)
 
     def pair_options(self) -> tuple[tuple[str, str | None], tuple[str, str | None]]:
         """The repaired pair as (option, zoo variant) for upstream and downstream, as :func:`measure_pair` takes it."""
@@ -88,6 +93,10 @@ def pair_options(upstream: str, downstream: str, upstream_variant: str | None = 
 
 # The options that run before the upstream in the plan, first to last, each with its adapted variant (None: the zoo's own).
 Context = tuple[tuple[str, "str | None"], ...]
+# A start the downstream (or the rest of the plan) succeeds from at least this often is one to end in (result methods).
+SUPPORTED = 0.9
+# Suffix method: when F_k reaches SUPPORTED nowhere, the upstream aims for the best this share of the plan's starts.
+BEST_SHARE = 0.1
 # Chain rollouts that give a context's states: enough distinct starts to train from (Kinova3, reach → grasp →
 # lift → carry: 2 min, 234 carry ends). Kept with the run, not in the cache key: a change affects new runs only.
 CONTEXT_ROLLOUTS = 300
@@ -114,7 +123,7 @@ def as_context(value) -> Context | None:
     return tuple((option, variant) for option, variant in ([value] if isinstance(value[0], str) else value))
 
 
-def parse_context(library: Library, names: str) -> Context:
+def parse_context(library: Library, names: str, flag: str = "--after") -> Context:
     """``lift`` -> (("lift", None),); ``reach,grasp,lift__origin__grasp-lift`` -> the three, the last an adapted entry."""
     context = []
     for name in (n.strip() for n in names.split(",")):
@@ -122,7 +131,7 @@ def parse_context(library: Library, names: str) -> Context:
         variant = None if name == option else name
         entry = library.entry(option, variant)  # an unknown option or entry: the error names the fix
         if entry.option != option:
-            raise RetreadError(f"--after {name}: that entry is an adaptation of {entry.option}, not of {option}")
+            raise RetreadError(f"{flag} {name}: that entry is an adaptation of {entry.option}, not of {option}")
         context.append((option, variant))
     return tuple(context)
 
@@ -149,7 +158,11 @@ class AdaptContext:
     oracle: Oracle = field(repr=False, default=None)
     upstream_variant: str | None = None
     context: Context | None = None
-    pools: StartPools | None = None  # set by :meth:`Adapter.adapt` before anything is measured or trained
+    pools: StartPools | None = None  # set by :meth:`Adapter.prepare` before anything is measured or trained
+    then: Context | None = None
+    # set by a method that plans ahead: F_k of the downstream and ``then``, the plan's downstream starts to end at, and
+    # the F_k an end needs
+    suffix: "tuple[SuffixFeasibility, FeatureView, float] | None" = None
 
     @property
     def domain(self):
@@ -180,19 +193,13 @@ class AdaptContext:
         if retrains == "upstream" and len(self.context) == 1:
             return StartPools(self.context_records[0].successful_ends().states, recorded_ends)
         chain = [*self.context, *([(self.upstream.name, self.upstream_variant)] if retrains == "downstream" else [])]
-        made_from = np.array([self.library.entry(*c).manifest["files"]["model.zip"] for c in chain])
+        made_from = self.made_from(chain)
         file = run_dir / "start_pools.npz"
-        if file.exists():
-            with np.load(file) as saved:
-                if "made_from" in saved and np.array_equal(saved["made_from"], made_from):
-                    return StartPools(saved["upstream_starts"],
-                                      saved["upstream_ends"] if retrains == "downstream" else recorded_ends)
-            log(f"{file} was rolled out from other policies; rolling it out again")
-        policies = [(name, self.library.option(name, variant).policy) for name, variant in chain]
-        first, first_variant = chain[0]
+        saved = saved_rollouts(file, made_from, log)
+        if saved is not None:
+            return StartPools(saved["upstream_starts"], saved["upstream_ends"] if retrains == "downstream" else recorded_ends)
         log(f"rolling out {episodes} runs of {context_path(chain)} for the start states")
-        ends = chain_end_states(self.domain, policies, episodes, self.seed + 555,
-                                trained_start(self.library.record(first, first_variant), first_variant))
+        ends = chain_end_states(self.domain, self.policies(chain), episodes, self.seed + 555, self.plan_start(chain))
         starts = ends[len(self.context) - 1]
         upstream_ends = ends[-1] if retrains == "downstream" else recorded_ends
         log(f"  {len(starts)} reached {self.upstream.name}" + (f", {len(upstream_ends)} of those it finished"
@@ -203,6 +210,57 @@ class AdaptContext:
         rolled = {"upstream_ends": upstream_ends} if retrains == "downstream" else {}  # else the recorded set: not copied
         write_npz_atomic(file, upstream_starts=starts, made_from=made_from, **rolled)
         return StartPools(starts, upstream_ends)
+
+    def suffix_feasibility(self, run_dir: Path, episodes: int, log=print) -> tuple[SuffixFeasibility, FeatureView]:
+        """F_k of the downstream and ``then``, and the downstream starts it is fitted on: from ``episodes`` runs of the
+        whole plan from its first option's origin, where the plan really starts the downstream and whether the rest of
+        it then succeeds; with nothing after the downstream, its own recorded episodes too (they sample the same
+        function, over its whole origin set). The runs are kept with the run (``suffix_rollouts.npz``, with the
+        policies' hashes) so that a resume fits the same F_k."""
+        chain = [*(self.context or ()), (self.upstream.name, self.upstream_variant), (self.downstream.name, None),
+                 *(self.then or ())]
+        made_from = self.made_from(chain)
+        file = run_dir / "suffix_rollouts.npz"
+        saved = saved_rollouts(file, made_from, log)
+        if saved is not None:
+            starts, success = saved["downstream_starts"], saved["success"]
+        else:
+            log(f"rolling out {episodes} runs of {context_path(chain)} for the suffix feasibility")
+            outcomes = measure_chain(self.domain, self.policies(chain), episodes, self.seed + 556, self.plan_start(chain))
+            starts, success = suffix_samples(outcomes, len(self.context or ()) + 1)
+            if len(starts) == 0:
+                raise RetreadError(f"in {episodes} runs of {context_path(chain)} from its origin the plan never got "
+                                   f"to {self.downstream.name}; repair the earlier pairs first")
+            write_npz_atomic(file, downstream_starts=starts, success=success, made_from=made_from)
+        suffix = context_path(chain[len(self.context or ()) + 1:])
+        log(f"  {len(starts)} runs reached {self.downstream.name}, {success.mean():.0%} of them finished {suffix}")
+        if not self.then:  # the suffix is the downstream alone: its own episodes are samples of F_k too
+            own = self.downstream.episodes
+            starts, success = np.vstack([starts, own.features]), np.concatenate([success, own.extras["success"]])
+        view = self.downstream.layout.view(starts)
+        return SuffixFeasibility(self.domain.oracle_embedding(view), success), view
+
+    def made_from(self, chain: list[tuple[str, str | None]]) -> np.ndarray:
+        """The policies' hashes a rollout of ``chain`` is kept with: another policy anywhere rolls it out again."""
+        return np.array([self.library.entry(*c).manifest["files"]["model.zip"] for c in chain])
+
+    def policies(self, chain: list[tuple[str, str | None]]) -> list:
+        return [(name, self.library.option(name, variant).policy) for name, variant in chain]
+
+    def plan_start(self, chain: list[tuple[str, str | None]]) -> StatePool | None:
+        first, first_variant = chain[0]
+        return trained_start(self.library.record(first, first_variant), first_variant)
+
+
+def saved_rollouts(file: Path, made_from: np.ndarray, log=print) -> dict | None:
+    """The arrays of ``file`` if it was rolled out from the policies ``made_from`` (a resume), else None."""
+    if not file.exists():
+        return None
+    with np.load(file) as saved:
+        if "made_from" in saved and np.array_equal(saved["made_from"], made_from):
+            return dict(saved)
+    log(f"{file} was rolled out from other policies; rolling it out again")
+    return None
 
 
 def trained_start(record: OptionRecord, variant: str | None) -> StatePool | None:
@@ -215,6 +273,7 @@ class Adapter(ABC):
     name: str
     retrains: str  # "upstream" or "downstream"
     warm_starts = False  # True: continues the retrained option's own policy instead of starting from scratch
+    plans_ahead = False  # True: trained against the options after the downstream too (``then``)
 
     @abstractmethod
     def job(self, ctx: AdaptContext) -> TrainingJob:
@@ -223,27 +282,35 @@ class Adapter(ABC):
     def describe(self) -> str:
         return (self.__doc__ or self.name).strip().splitlines()[0]
 
-    def variant(self, upstream: str, downstream: str, upstream_variant: str | None = None,
-                context: Context | None = None) -> str:
-        chain = f"{context_label(context)}-" if context else ""
-        return f"{self.retrained(upstream, downstream)}__{self.name}__{chain}{upstream_variant or upstream}-{downstream}"
+    def prepare(self, ctx: AdaptContext, run_dir: Path, episodes: int, log=print) -> None:
+        """Roll out (or read back) what the run measures and trains from, before either."""
+        ctx.pools = ctx.start_pools(run_dir, self.retrains, episodes, log)
 
-    def check_chain(self, upstream_variant: str | None) -> None:
+    def variant(self, upstream: str, downstream: str, upstream_variant: str | None = None,
+                context: Context | None = None, then: Context | None = None) -> str:
+        chain = f"{context_label(context)}-" if context else ""
+        rest = f"-{context_label(then)}" if then else ""
+        return f"{self.retrained(upstream, downstream)}__{self.name}__{chain}{upstream_variant or upstream}-{downstream}{rest}"
+
+    def check_chain(self, upstream_variant: str | None, then: Context | None = None) -> None:
         if upstream_variant is not None and self.retrains == "upstream":
             raise RetreadError(f"{self.name} retrains the upstream option itself; it cannot start from the adapted "
                                f"{upstream_variant!r}; pass the options before it with --after instead")
+        if then and not self.plans_ahead:
+            ahead = ", ".join(a.name for a in ADAPTERS.values() if a.plans_ahead)
+            raise RetreadError(f"{self.name} is trained against the downstream alone; --then is for {ahead}")
 
     @validated
     def adapt(self, library: Library, upstream: str, downstream: str, budget: int, *, seed: int = 0,
               upstream_variant: str | None = None, context: Context | None = None, measure_episodes: int = 200,
-              force: bool = False, log=print, progress: bool = False) -> Adaptation:
+              force: bool = False, log=print, progress: bool = False, then: Context | None = None) -> Adaptation:
         """Adapt the pair; ``upstream_variant`` is an adapted upstream to chain from (downstream methods),
-        ``context`` the options run before the upstream in the plan; ``force`` publishes even a run that
-        measures below the zoo entry it replaces."""
+        ``context`` the options run before the upstream in the plan, ``then`` those run after the downstream (methods
+        that plan ahead); ``force`` publishes even a run that measures below the zoo entry it replaces."""
         domain = library.domain
-        self.check_chain(upstream_variant)
+        self.check_chain(upstream_variant, then)
         ctx = AdaptContext(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
-                           library.oracle(seed=seed), upstream_variant, context)
+                           library.oracle(seed=seed), upstream_variant, context, then=then)
         check_adjacent(ctx)
         retrained = self.retrained(upstream, downstream)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)
@@ -253,8 +320,8 @@ class Adapter(ABC):
                 f"a budget of {budget} steps cannot converge: training first collects {config.algo_kwargs.get('learning_starts', 100)} "
                 f"random steps and evaluates every {config.eval_every}; use --budget {minimum} or more"
             )
-        variant = self.variant(upstream, downstream, upstream_variant, context)
-        cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context)
+        variant = self.variant(upstream, downstream, upstream_variant, context, then)
+        cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context, then)
         if cached is not None:
             m = cached.manifest
             # measured success is the manifest's; the prediction is today's oracle's (the one recorded may predate it)
@@ -262,10 +329,10 @@ class Adapter(ABC):
                              for when, v in (("before", None), ("after", variant)))
             return Adaptation(self.name, upstream, downstream, m["option"], variant, m["steps"], m["converged"], m["curve"],
                               before, after, cached, cached=True, note="reused from the zoo",
-                              upstream_variant=upstream_variant, context=context)
+                              upstream_variant=upstream_variant, context=context, then=then)
         run_dir = default_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
-            ctx.pools = ctx.start_pools(run_dir, self.retrains, min(config.result_episodes, CONTEXT_ROLLOUTS), log)
+            self.prepare(ctx, run_dir, min(config.result_episodes, CONTEXT_ROLLOUTS), log)
             before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
             log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
             result = TrainResult.from_run(run_dir)
@@ -274,8 +341,9 @@ class Adapter(ABC):
             entry = publish(run_dir, adapted_dir(library.root, variant, result.converged), {
                 "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
                 "upstream_variant": upstream_variant, "context": [list(c) for c in context] if context else None,
-                "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant, context),
-                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context),
+                "then": [list(c) for c in then] if then else None, "budget": budget,
+                "parents": self.parents(library, upstream, downstream, upstream_variant, context, then),
+                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context, then),
             }, force=force)
             earlier = adapted_dir(library.root, variant, not result.converged)  # published there before this resume
             if earlier.exists():
@@ -285,47 +353,50 @@ class Adapter(ABC):
         entry = read_entry(entry.path)
         note = "" if result.converged else "did not converge within the budget: kept as a partial policy, marked converged=false, never used as converged"
         return Adaptation(self.name, upstream, downstream, retrained, variant, result.steps, result.converged,
-                          result.curve, before, after, entry, note=note, upstream_variant=upstream_variant, context=context)
+                          result.curve, before, after, entry, note=note, upstream_variant=upstream_variant, context=context,
+                          then=then)
 
     def retrained(self, upstream: str, downstream: str) -> str:
         return upstream if self.retrains == "upstream" else downstream
 
     def command(self, library: Library, upstream: str, downstream: str, budget: int, seed: int = 0,
-                upstream_variant: str | None = None, context: Context | None = None) -> str:
+                upstream_variant: str | None = None, context: Context | None = None, then: Context | None = None) -> str:
         """The ``retread adapt`` command that makes (or resumes) this adaptation."""
         return (f"retread adapt {upstream} {downstream} --method {self.name} --budget {budget} --seed {seed} "
                 f"--domain {library.domain.name}" + (f" --upstream-variant {upstream_variant}" if upstream_variant else "")
-                + (f" --after {','.join(context_names(context))}" if context else ""))
+                + (f" --after {','.join(context_names(context))}" if context else "")
+                + (f" --then {','.join(context_names(then))}" if then else ""))
 
     @staticmethod
     def parents(library: Library, upstream: str, downstream: str, upstream_variant: str | None,
-                context: Context | None = None) -> dict:
-        """SHA-256 of the policies an adaptation is made from (the pair, and the context's): a cached one counts only for
-        these. Keyed by option; an option the context runs twice is keyed by its position too."""
+                context: Context | None = None, then: Context | None = None) -> dict:
+        """SHA-256 of the policies an adaptation is made from (the pair, the context's and those run after it): a
+        cached one counts only for these. Keyed by option; an option the plan runs twice is keyed by its position too."""
         hashes = {}
-        for position, (option, variant) in enumerate([*(context or ()), (upstream, upstream_variant), (downstream, None)]):
+        chain = [*(context or ()), (upstream, upstream_variant), (downstream, None), *(then or ())]
+        for position, (option, variant) in enumerate(chain):
             hashes[option if option not in hashes else f"{option}@{position}"] = \
                 library.entry(option, variant).manifest["files"]["model.zip"]
         return hashes
 
     def cached(self, library: Library, upstream: str, downstream: str, upstream_variant: str | None = None,
-               context: Context | None = None) -> ZooEntry | None:
+               context: Context | None = None, then: Context | None = None) -> ZooEntry | None:
         """This pair's adaptation in the zoo, if it was made from the zoo's current parents and measured."""
-        variant = self.variant(upstream, downstream, upstream_variant, context)
+        variant = self.variant(upstream, downstream, upstream_variant, context, then)
         retrained = self.retrained(upstream, downstream)
-        needed = [(retrained, variant), (upstream, upstream_variant), *(context or ())]
+        needed = [(retrained, variant), (upstream, upstream_variant), *(context or ()), *(then or ())]
         if not all(library.has(option, v) for option, v in needed):
             return None
         entry = library.entry(retrained, variant)
         m = entry.manifest
-        if m.get("parents") != self.parents(library, upstream, downstream, upstream_variant, context) or "after" not in m:
+        if m.get("parents") != self.parents(library, upstream, downstream, upstream_variant, context, then) or "after" not in m:
             return None  # made from other parents, or interrupted before it was measured
         return entry
 
     def reusable(self, library: Library, upstream: str, downstream: str, upstream_variant: str | None,
-                 budget: int, context: Context | None = None) -> ZooEntry | None:
+                 budget: int, context: Context | None = None, then: Context | None = None) -> ZooEntry | None:
         """The cached adaptation :meth:`adapt` returns without training: converged, or failed within ``budget``."""
-        entry = self.cached(library, upstream, downstream, upstream_variant, context)
+        entry = self.cached(library, upstream, downstream, upstream_variant, context, then)
         return entry if entry is not None and final(entry, budget) else None
 
     def _pair_quality(self, ctx: AdaptContext, library: Library, upstream: str, downstream: str, variant: str | None,
@@ -347,6 +418,9 @@ class Adapter(ABC):
         else:  # an adapted upstream this pair chains from starts where it was trained to; a retrained one at its origin
             start = trained_start(up_record, up_variant) if up_variant == ctx.upstream_variant else None
         measured = measure_pair(library, (upstream, up_variant), (downstream, down_variant), episodes, seed + 777, start)
+        if ctx.then:  # what a method that plans ahead is trained for: the pair and every option after it
+            quality["suffix_measured"] = measure_pair(library, (upstream, up_variant), (downstream, down_variant),
+                                                      episodes, seed + 777, start, ctx.then)
         return quality | {"measured": measured}
 
 
@@ -377,18 +451,19 @@ def pair_label(library: Library, manifest: dict) -> str:
 
 
 def measure_pair(library: Library, upstream: tuple[str, str | None], downstream: tuple[str, str | None], episodes: int,
-                 seed: int, start=None) -> dict:
-    """Run the pair ``episodes`` times from ``start`` (default: the upstream's own origin): measured pair success."""
+                 seed: int, start=None, then: Context = ()) -> dict:
+    """Run the pair (and the options ``then`` after it) ``episodes`` times from ``start`` (default: the upstream's own
+    origin): measured success of them all."""
     if episodes <= 0:
         return rate_with_interval([])
-    options = [(name, library.option(name, variant).policy) for name, variant in (upstream, downstream)]
+    options = [(name, library.option(name, variant).policy) for name, variant in (upstream, downstream, *then)]
     return rate_with_interval([c.success for c in measure_chain(library.domain, options, episodes, seed, start)])
 
 
 def check_adjacent(ctx: AdaptContext) -> None:
     """A pair is adjacent when the upstream's real end states satisfy the downstream's INIT (connected);
-    so is each option of the context and the next."""
-    chain = [*ctx.context_records, ctx.upstream, ctx.downstream]
+    so is each option of the context and the next, and of the options run after it."""
+    chain = [*ctx.context_records, ctx.upstream, ctx.downstream, *(ctx.library.record(*c) for c in ctx.then or ())]
     for upstream, downstream in zip(chain, chain[1:]):
         ends = upstream.successful_ends()
         if len(ends) == 0:
@@ -454,12 +529,17 @@ class SupportAdapter(Adapter):
     def job(self, ctx):
         down = ctx.downstream
         competence = ctx.oracle.competence(down)
-        good = down.origin.subset(competence.predict(ctx.domain.oracle_embedding(down.origin.view())) >= 0.9)
+        good = down.origin.subset(competence.predict(ctx.domain.oracle_embedding(down.origin.view())) >= SUPPORTED)
         if len(good) == 0:
             raise RetreadError(f"{down.name}'s competence model predicts success nowhere in its origin set; retrain it first")
-        pos, quat = ctx.domain.start_pose(down.name, good.view())
-        pose = lambda f, _d=ctx.domain, _o=down.name: _d.start_pose(_o, f)  # noqa: E731
-        task = SupportTask(ctx.upstream.spec, pose, ctx.domain.oracle_embedding, competence, pos, quat)
+        return self.support_job(ctx, competence, good.view(), SUPPORTED)
+
+    def support_job(self, ctx: AdaptContext, model, good: FeatureView, bar: float) -> TrainingJob:
+        """Train the upstream to end where ``model`` (a competence model's ``predict``) is at least ``bar``, shaped
+        towards the downstream starts ``good`` where it is."""
+        pos, quat = ctx.domain.start_pose(ctx.downstream.name, good)
+        pose = lambda f, _d=ctx.domain, _o=ctx.downstream.name: _d.start_pose(_o, f)  # noqa: E731
+        task = SupportTask(ctx.upstream.spec, pose, ctx.domain.oracle_embedding, model, pos, quat, min_competence=bar)
         warm_start = ctx.library.entry(ctx.upstream.name).path / "model.zip" if self.warm_starts else None
         return option_job(ctx.domain, ctx.upstream.name, task=task, warm_start=warm_start, start=ctx.upstream_start)
 
@@ -468,6 +548,33 @@ class SupportFinetuneAdapter(SupportAdapter):
     """RM-Support-finetune (ours): RM-Support warm-started from the upstream's own policy, which already does its job."""
 
     name, warm_starts = "rm-support-finetune", True
+
+
+class SuffixFinetuneAdapter(SupportFinetuneAdapter):
+    """RM-Suffix-finetune (ours): the upstream warm-started and fine-tuned to end where the rest of the plan succeeds."""
+
+    # RM-Support with the downstream's competence model replaced by suffix feasibility F_k, fitted on rollouts of the
+    # plan: the downstream and the options after it (``then``) judged by what they really do from where the upstream
+    # leaves them, in the plan's context (T-STAR's discriminator, Sequential Dexterity's backward fine-tuning).
+    name, plans_ahead = "rm-suffix-finetune", True
+
+    def prepare(self, ctx, run_dir, episodes, log=print):
+        super().prepare(ctx, run_dir, episodes, log)
+        feasibility, starts = ctx.suffix_feasibility(run_dir, episodes, log)
+        scores = feasibility.predict(ctx.domain.oracle_embedding(starts))
+        # the bar: SUPPORTED where the plan reaches it, else the best tenth of where the upstream ends now (a broken
+        # later pair caps the whole suffix; ending where it does best is still the upstream's share of the repair)
+        bar = min(SUPPORTED, float(np.quantile(scores, 1 - BEST_SHARE)))
+        if feasibility.rate >= bar < SUPPORTED:  # F_k is flat, and low
+            raise RetreadError(f"the rest of the plan succeeds about as often ({feasibility.rate:.0%}) from wherever "
+                               f"{ctx.upstream.name} leaves {ctx.downstream.name}: ending elsewhere would not help; "
+                               "repair a later pair first")
+        log(f"  {ctx.upstream.name} is trained to end where F_{ctx.downstream.name} >= {bar:.2f} "
+            f"({np.mean(scores >= bar):.0%} of the plan's starts of {ctx.downstream.name})")
+        ctx.suffix = (feasibility, starts.layout.view(starts.array[scores >= bar]), bar)
+
+    def job(self, ctx):
+        return self.support_job(ctx, *ctx.suffix)
 
 
 ADAPTERS: dict[str, Adapter] = {
@@ -480,6 +587,7 @@ ADAPTERS: dict[str, Adapter] = {
         GoalSampleAdapter("rm-density"),
         SupportAdapter(),
         SupportFinetuneAdapter(),
+        SuffixFinetuneAdapter(),
     )
 }
 

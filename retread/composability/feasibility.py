@@ -26,10 +26,12 @@ class SuffixFeasibility(SuccessModel):
     """F_k from ``starts`` (embedded start of option k, one row per rollout that reached it) and ``success``
     (whether options k..n all succeeded); :meth:`predict` gives F_k of embedded starts, as a competence model."""
 
-    def __init__(self, starts: np.ndarray, success: np.ndarray, k: int = 15, metric: str = "relevance"):
+    def __init__(self, starts: np.ndarray, success: np.ndarray, k: int | None = None, metric: str = "relevance"):
         if len(starts) == 0:
             raise ValueError("suffix feasibility needs at least one rollout that reached the suffix")
-        super().__init__(np.asarray(starts, dtype=float), success, k, metric)
+        # k ~ sqrt(n), the consistent choice (k grows, k/n shrinks): a suffix's success is noisier than one option's,
+        # so a few hundred rollouts need more neighbours than a competence model's 15; a handful still varies
+        super().__init__(np.asarray(starts, dtype=float), success, k or max(1, round(np.sqrt(len(starts)))), metric)
 
     @property
     def rate(self) -> float:

@@ -1,28 +1,34 @@
 """Steps per second of the Kinova3 domain: bare robosuite env, our OptionEnv, raw MuJoCo.
 
-    .venv/bin/python benchmarks/kinova3_env_speed.py [--steps 400]
+    .venv/bin/python benchmarks/kinova3_env_speed.py [--repeats 10] [--json docs/figures/kinova3-env-speed.json]
 
 All on one core, random actions in [-1, 1]^7, in one run. Times are CPU time of
-this process (``time.process_time``), so other jobs on a shared machine do not
-count; comparisons alternate blocks in random order from identical states.
+this process (``time.process_time``), so other jobs on a shared machine count
+only through the caches and cores they share.
 
 (a) the bare robosuite env (``Kinova3CupEnv.step``, what our simulator wraps);
-(b) ``OptionEnv.step`` on the *same* env instance, from the same states with the
-    same actions (blocks alternate a/b from one saved state, so machine load
-    and physics are identical) -- the ratio is the overhead of the simulator
-    wrapper (mj_forward, features, constraint checks, observation) plus the
-    generic env (TERM, maintenance, reward);
+(b) ``OptionEnv.step`` on the *same* env instance: every step is run both ways from
+    the same saved state with the same action, in random order, so physics and
+    machine load are the same for both; the overhead is the median over the steps
+    of (b)/(a) - 1, with its quartiles. Then what the wrapper does per step,
+    each part timed alone: positions and contacts after the step (``mj_kinematics``
+    + ``mj_collision``, so features are a function of the state), features + constraint checks +
+    observation, and OptionEnv's TERM, maintenance and shaping;
 (c) ``mujoco.mj_step`` x substeps with the controls held: the physics limit,
     i.e. what robosuite's Python controller costs on top.
 
 Then what the speedups bought: robosuite's action limits cached (on vs off),
 robosuite observables (off vs on), BLAS threads (default vs 1), and
-reset/staging costs per option.
+reset/staging costs per option. ``--json`` writes (a), (b), the overhead and the
+parts with the command (the results page quotes them).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import shlex
+import sys
 import time
 
 import numpy as np
@@ -44,7 +50,7 @@ def timed(fn, actions) -> float:
     return clock() - t
 
 
-def bench_bare_vs_option_env(domain, option, steps, block, rng):
+def bench_bare_vs_option_env(domain, option, repeats, block, rng) -> tuple[object, dict]:
     env = domain.make_env(option)
     env.reset(seed=0)
     sim = env.sim
@@ -55,63 +61,57 @@ def bench_bare_vs_option_env(domain, option, steps, block, rng):
         env.step(a)
 
     runs = {"bare": lambda a: bare.step(a.astype(np.float64)), "option": option_step}
-    spent = {name: 0.0 for name in runs}
-    done = 0
-    while done < steps:
+    spent = {name: [] for name in runs}
+    for _ in range(repeats):
         env.reset()
-        start = sim.get_state()
-        actions = rng.uniform(-1, 1, (block, 7)).astype(np.float32)  # what action_space.sample() gives
-        for name in rng.permutation(list(runs)):
-            sim.set_state(start)
-            spent[name] += timed(runs[name], actions)
-        done += block
-    bare_s, opt_s = spent["bare"], spent["option"]
-    print(f"(a) bare robosuite env.step        {rate(done, bare_s)}")
-    print(f"(b) OptionEnv.step ({option:<5})       {rate(done, opt_s)}")
-    print(f"    overhead (b)/(a) - 1           {100 * (opt_s / bare_s - 1):+6.2f} %   (target <= 5 %; noisy on a shared machine)")
-    # the same overhead without the noise of two physics runs: OptionEnv.step with robosuite's step stubbed
-    # out, so only what we add runs (mj_forward, features, constraints, observation, TERM/maintain/reward)
-    real_step = bare.step
-    bare.step = lambda action: None
-    try:
-        n = 500
-        wrapper_s = timed(option_step, rng.uniform(-1, 1, (n, 7)).astype(np.float32))
-    finally:
-        bare.step = real_step
-    wrapper_ms = 1e3 * wrapper_s / n
-    print(
-        f"    wrapper alone: {wrapper_ms:.3f} ms/step = {100 * wrapper_ms / (1e3 * bare_s / done):.1f} % of (a)"
-        "   (mj_forward + features + checks + observation + OptionEnv)"
-    )
-    return env
+        for a in rng.uniform(-1, 1, (block, 7)).astype(np.float32):  # what action_space.sample() gives
+            state = sim.get_state()
+            for name in rng.permutation(list(runs)):  # both from this state, in random order: same physics, same load
+                sim.set_state(state)
+                start = clock()
+                runs[name](a)
+                spent[name].append(clock() - start)
+    bare_s, option_s = (np.array(spent[name]) for name in runs)
+    q1, median, q3 = 100 * (np.percentile(option_s / bare_s, [25, 50, 75]) - 1)
+    print(f"(a) bare robosuite env.step        {rate(1, float(np.median(bare_s)))}")
+    print(f"(b) OptionEnv.step ({option:<5})       {rate(1, float(np.median(option_s)))}")
+    print(f"    overhead (b)/(a) - 1           {median:+6.2f} % median over {len(bare_s)} steps, each run both ways "
+          f"(quartiles {q1:+.2f}, {q3:+.2f} %; target <= 5 %)")
+    return env, {"steps": len(bare_s), "bare_ms": 1e3 * float(np.median(bare_s)), "option_ms": 1e3 * float(np.median(option_s)),
+                 "overhead_pct": {"median": float(median), "q1": float(q1), "q3": float(q3)}}
 
 
-def bench_parts(env, steps, rng):
+def bench_parts(env, steps, rng) -> dict:
+    """What OptionEnv.step adds to the robosuite step, part by part (each timed alone, per step)."""
     sim = env.sim
     start = sim.get_state()
     actions = rng.uniform(-1, 1, (steps, 7))
     sim.set_state(start)
     t_step = timed(sim.step, actions)
+    view = env._layout.view(sim.features())
 
-    def fresh(*getters):  # force the (normally once-per-step, cached) recomputation each call
-        def call(_):
-            sim._dirty = True
-            for get in getters:
-                get()
+    def fresh(_):  # force the (normally once-per-step, cached) recomputation
+        sim._dirty = True
+        sim.features(), sim.violations(), sim.observation()
 
-        return call
+    def checks(_):
+        distance = env.task.distance(view)
+        env.task.reward(distance, distance, env.task.success(view))
+        env.option_spec.holds("maintain", view)
 
     parts = {
-        "features()": fresh(sim.features),
-        "violations()": fresh(sim.violations),
-        "observation()": fresh(sim.observation),
-        "features + violations + observation": fresh(sim.features, sim.violations, sim.observation),
+        "positions and contacts after the step (mj_kinematics + mj_collision)": lambda _: sim._after_change(),
+        "features + constraint checks + observation": fresh,
+        "OptionEnv: TERM, maintenance, shaping, reward": checks,
     }
-    print(f"    Kinova3Simulator.step (env.step + mj_forward)  {1e3 * t_step / steps:6.2f} ms")
+    print(f"    Kinova3Simulator.step (env.step + positions, contacts)  {1e3 * t_step / steps:6.2f} ms")
+    cost = {}
     for name, fn in parts.items():
-        us = 1e6 * timed(fn, actions[:200]) / 200
-        print(f"    {name:<46} {us:7.1f} us")
+        cost[name] = 1e6 * timed(fn, actions[:200]) / 200
+        print(f"    {name:<50} {cost[name]:7.1f} us")
+    print(f"    {'sum':<50} {sum(cost.values()):7.1f} us")
     sim.set_state(start)
+    return cost
 
 
 def bench_physics_limit(env, steps):
@@ -210,18 +210,25 @@ def bench_staging(domain, rng, n):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=400, help="control steps per measurement")
-    parser.add_argument("--block", type=int, default=40, help="steps per alternating a/b block")
+    parser.add_argument("--steps", type=int, default=400, help="control steps per measurement of (c) and the speedups")
+    parser.add_argument("--repeats", type=int, default=10, help="episodes (fresh scenes) of the a/b comparison")
+    parser.add_argument("--block", type=int, default=40, help="steps per episode, each run both ways")
     parser.add_argument("--option", default="carry")
     parser.add_argument("--stage-samples", type=int, default=20)
+    parser.add_argument("--json", default=None, help="also write (a), (b), the overhead and its parts to this file")
     args = parser.parse_args()
     domain = Kinova3Domain()
     rng = np.random.default_rng(0)
-    print(f"Kinova3 env speed, {args.steps} random-action steps per row, CPU time (20 Hz control, 2 ms physics)")
-    env = bench_bare_vs_option_env(domain, args.option, args.steps, args.block, rng)
+    print("Kinova3 env speed, random actions, CPU time (20 Hz control, 2 ms physics)")
+    env, ab = bench_bare_vs_option_env(domain, args.option, args.repeats, args.block, rng)
+    print("  what the wrapper does per step:")
+    parts = bench_parts(env, args.steps // 2, rng)
     bench_physics_limit(env, args.steps)
-    print("  inside one simulator step:")
-    bench_parts(env, args.steps // 2, rng)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"command": shlex.join(["python", "benchmarks/kinova3_env_speed.py", *sys.argv[1:]]),
+                       "option": args.option, "repeats": args.repeats, "block": args.block, **ab, "parts_us": parts},
+                      f, indent=2)
     print("  what the speedups bought:")
     bench_variants(args.steps // 2, args.block, rng)
     print("  resets and staging:")

@@ -1,0 +1,50 @@
+"""Calibration of the oracle on held-out chain runs: every sequence of the protocol, predicted vs measured, and each
+downstream option's per-start competence (AUROC, Brier) where the real upstream hands over.
+
+    .venv/bin/python benchmarks/calibration.py --domain kinematic --episodes 200
+    .venv/bin/python benchmarks/calibration.py --domain kinova3 --episodes 200
+
+Runs the plan's chain from each start position ``--episodes`` times per variant on seeds the oracle never saw
+(:mod:`retread.planning.calibration`), prints one line per sequence and pair, and writes everything with the command
+to ``docs/figures/calibration-<domain>.json`` (``--json PATH`` for another file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from retread.planning.calibration import HELD_OUT_SEED, calibrate
+from retread.planning.predict import DEFAULT_DOMAIN
+from retread.skills.io import write_bytes_atomic
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="pick_place")
+    parser.add_argument("--domain", default=DEFAULT_DOMAIN)
+    parser.add_argument("--variants", default="independent,auto", help="comma-separated: independent, auto or an adapter")
+    parser.add_argument("--episodes", type=int, default=200, help="chain runs per variant and start position")
+    parser.add_argument("--seed", type=int, default=HELD_OUT_SEED)
+    parser.add_argument("--json", type=Path, default=None, help="default docs/figures/calibration-<domain>.json")
+    args = parser.parse_args()
+
+    start = time.perf_counter()
+    result = calibrate(args.task, args.domain, args.variants.split(","), args.episodes, args.seed)
+    result["seconds"] = time.perf_counter() - start
+    result["command"] = shlex.join(["python", "benchmarks/calibration.py", *sys.argv[1:]])
+    s = result["summary"]
+    print(f"{s['within_bound']}/{s['sequences']} sequences within {s['bound']:.0%} (largest error {s['max_error']:.1%}, "
+          f"mean {s['mean_error']:.1%}); the predicted interval contains the measured rate on {s['interval_contains']}/"
+          f"{s['sequences']} and overlaps its interval on {s['intervals_overlap']}; {result['seconds']:.0f} s")
+    path = args.json or Path("docs/figures") / f"calibration-{result['domain']}.json"
+    write_bytes_atomic(path, (json.dumps(result, indent=2) + "\n").encode())
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,34 @@
+"""Issue 17's acceptance on the kinematic domain: the oracle's a-priori sequence predictions against chain runs on
+held-out seeds (:mod:`retread.planning.calibration`), for the protocol's 10 sequences x {independent, auto}.
+
+60 chain runs per variant and start position keep this around two minutes; at that size the measured rate's own
+95 % interval is about +-12 points, so the bar is on the error and on the two intervals overlapping. The
+200-run numbers are in docs/figures/calibration-kinematic.json (benchmarks/calibration.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from retread.planning.calibration import calibrate
+
+
+@pytest.fixture(scope="module")
+def calibration():
+    return calibrate("pick_place", "kinematic", episodes=60, log=lambda line: None)
+
+
+def test_sequence_predictions_hold_on_held_out_chain_runs(calibration):
+    s = calibration["summary"]
+    assert s["sequences"] == 20
+    assert s["intervals_overlap"] >= 18, calibration["sequences"]
+    assert s["within_bound"] >= 14 and s["max_error"] <= 0.12, s
+
+
+def test_competence_ranks_the_real_upstreams_ends(calibration):
+    """Place from carry's real ends is ranked as issue 17 asks (AUROC >= 0.8), and every downstream's per-start Brier
+    score is well below a coin's 0.25."""
+    place = [row for row in calibration["competence"] if row["pair"] == "carry-place" and not np.isnan(row["auroc"])]
+    assert place and all(row["auroc"] >= 0.8 for row in place), place
+    assert all(row["brier"] < 0.2 for row in calibration["competence"]), calibration["competence"]

@@ -93,8 +93,10 @@ import shutil  # noqa: E402
 import retread.adaptation.adapters as adapters_module  # noqa: E402
 from retread.adaptation.adapters import get_adapter  # noqa: E402
 from retread.adaptation.library import Library  # noqa: E402
+from retread.adaptation.selection import PlanModel, candidates  # noqa: E402
 from retread.domains import get_domain  # noqa: E402
 from retread.errors import RetreadError  # noqa: E402
+from retread.planning.predict import predict  # noqa: E402
 from tiny import tiny_config  # noqa: E402
 
 OPTIONS = ("reach", "grasp", "lift", "carry", "place")
@@ -135,6 +137,15 @@ def test_the_suffix_method_fine_tunes_the_upstream_against_the_rest_of_the_plan_
         assert len(saved["downstream_starts"]) == len(saved["success"]) > 0 and len(saved["made_from"]) == 4
     assert adapter.adapt(library, "lift", "carry", 400, context=context, then=then, measure_episodes=3,
                          log=lambda _: None).cached
+    # the plan-level repair weighs it against the rest of the plan, and keeps it only while the plan runs that rest
+    pairs = predict("pick_place", "kinematic").pairs
+    model = PlanModel(library, pairs)
+    if adapted.converged:
+        assert model.valid({"lift": adapted.variant}) == {"lift": adapted.variant}
+    ahead = {c.pair.upstream: c for c in candidates(model, {}, 10**9, True)
+             if c.adapter.name == "rm-suffix-finetune" and not c.cached}
+    assert ahead["lift"].then == (("place", None),) and ahead["grasp"].then == (("carry", None), ("place", None))
+    assert ahead["carry"].then is None and ahead["lift"].variant == "lift__rm-suffix-finetune__reach-grasp-lift-carry-place"
     # another suffix is another adaptation; methods that do not plan ahead refuse one
     assert adapter.variant("lift", "carry", None, context) != adapted.variant
     with pytest.raises(RetreadError, match="--then is for rm-suffix-finetune"):

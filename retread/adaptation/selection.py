@@ -63,23 +63,24 @@ def chain_of(adapter: Adapter, upstream_variant: str | None, context: Context | 
 
 
 def cached_in_plan(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None,
-                   context: Context | None, budget: int | None) -> tuple[ZooEntry | None, Context | None]:
+                   context: Context | None, budget: int | None, then: Context | None = None
+                   ) -> tuple[ZooEntry | None, Context | None]:
     """The zoo's final adaptation of this pair for the plan (None: train or resume one), and the context it was
-    (or is to be) made in.
+    (or is to be) made in; ``then``: the options after the pair it was made against (methods that plan ahead).
 
     In order: converged in context, the whole context first, then its shorter tails; converged without one, only
     while the upstream is not already adapted (an upstream trained from its own origin would undo the previous
     pair's repair); failed in the whole context within ``budget``."""
     up_variant, chain = chain_of(adapter, upstream_variant, context)
     for tail in context_suffixes(chain):
-        entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, tail)
+        entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, tail, then)
         if entry is not None and entry.manifest["converged"]:
             return entry, tail
     if chain is not None and upstream_variant is None:
-        without = adapter.cached(library, pair.upstream, pair.downstream, up_variant)
+        without = adapter.cached(library, pair.upstream, pair.downstream, up_variant, None, then)
         if without is not None and without.manifest["converged"]:
             return without, None
-    entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain)
+    entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain, then)
     return (entry if entry is not None and final(entry, budget) else None), chain
 
 
@@ -115,20 +116,21 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
             continue
         upstream_variant = out.variants.get(pair.upstream)
         context = plan_context(pairs, position, out.variants)
+        then = plan_rest(pairs, position, out.variants) if adapter.plans_ahead else None
         why = f"{method}: chosen by the caller"
         up_variant, chain = chain_of(adapter, upstream_variant, context)
         # an upstream retrained from the context's ends supersedes an earlier adaptation of it: it starts there too
-        entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget)
+        entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget, then)
         if entry is not None and made_in != chain:
             why += context_note(made_in, chain)
             chain = made_in  # reuse the zoo's converged adaptation made in less of the context rather than train another
-        if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain) is None:
-            out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain))
+        if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain, then) is None:
+            out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain, then))
             out.variants[adapter.retrained(pair.upstream, pair.downstream)] = adapter.variant(
-                pair.upstream, pair.downstream, up_variant, chain)
+                pair.upstream, pair.downstream, up_variant, chain, then)
             continue
         adaptation = adapter.adapt(library, pair.upstream, pair.downstream, budget, seed=seed, upstream_variant=up_variant,
-                                   context=chain, measure_episodes=measure_episodes, log=log)
+                                   context=chain, measure_episodes=measure_episodes, log=log, then=then)
         out.adaptations.append(adaptation)
         if adaptation.converged:
             out.variants[adaptation.retrained] = adaptation.variant
@@ -146,6 +148,15 @@ def plan_context(pairs: list[PairPrediction], position: int, variants: dict[str,
     while start > 0 and pairs[start - 1].downstream == pairs[start].upstream:
         start -= 1
     return tuple((p.upstream, variants.get(p.upstream)) for p in pairs[start:position]) or None
+
+
+def plan_rest(pairs: list[PairPrediction], position: int, variants: dict[str, str]) -> Context | None:
+    """The options a plan runs after ``pairs[position]``'s downstream, with the variants repaired so far: the
+    unbroken run of pairs after it."""
+    end = position
+    while end + 1 < len(pairs) and pairs[end + 1].upstream == pairs[end].downstream:
+        end += 1
+    return tuple((p.downstream, variants.get(p.downstream)) for p in pairs[position + 1:end + 1]) or None
 
 
 # --- the plan-level repair ----------------------------------------------------------------------------------------
@@ -172,6 +183,7 @@ class Candidate:
     position: int  # of the pair in the plan
     upstream_variant: str | None
     context: Context | None  # the context it was (or is to be) made in
+    then: Context | None  # the options after the pair it was (or is to be) made against (methods that plan ahead)
     variant: str
     cost: float  # samples still to spend: 0 for a converged entry in the zoo
     cost_why: str
@@ -278,13 +290,15 @@ class PlanModel:
         position = next((i for i, p in enumerate(self.pairs) if (p.upstream, p.downstream) == (upstream, downstream)), None)
         if position is None:
             return False
-        made_in = as_context(m.get("context"))
+        made_in, then = as_context(m.get("context")), as_context(m.get("then"))
         plan = plan_context(self.pairs, position, variants)
         if made_in is not None and made_in not in context_suffixes(plan):
             return False
         if adapter.retrains == "downstream" and m.get("upstream_variant") != variants.get(upstream):
             return False
-        return adapter.cached(self.library, upstream, downstream, m.get("upstream_variant"), made_in) is not None
+        if adapter.plans_ahead and then != plan_rest(self.pairs, position, variants):
+            return False  # made against options the plan no longer runs after the pair
+        return adapter.cached(self.library, upstream, downstream, m.get("upstream_variant"), made_in, then) is not None
 
 
 def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, train: bool) -> list[Candidate]:
@@ -295,17 +309,18 @@ def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, tra
         context = plan_context(model.pairs, position, variants)
         for adapter in ADAPTERS.values():
             up_variant = variants.get(pair.upstream) if adapter.retrains == "downstream" else None
+            then = plan_rest(model.pairs, position, variants) if adapter.plans_ahead else None
             made = [*context_suffixes(context), None]
             for made_in in made:
-                entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, made_in)
+                entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, made_in, then)
                 if entry is None or not entry.manifest["converged"]:
                     continue
                 trial = model.valid(variants | {entry.option: entry.name})
                 if trial.get(entry.option) == entry.name:
-                    out.append(Candidate(adapter, pair, position, up_variant, made_in, entry.name, 0, "in the zoo",
+                    out.append(Candidate(adapter, pair, position, up_variant, made_in, then, entry.name, 0, "in the zoo",
                                          model.steps(trial), variants))
-            name = adapter.variant(pair.upstream, pair.downstream, up_variant, context)
-            if not train or adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget_left, context):
+            name = adapter.variant(pair.upstream, pair.downstream, up_variant, context, then)
+            if not train or adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget_left, context, then):
                 continue  # cached already (above), or failed within this budget: a larger --budget resumes it
             cost, cost_why = estimated_cost(library, adapter, pair)
             if cost > budget_left:
@@ -314,7 +329,7 @@ def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, tra
             for k, option in ((position, pair.upstream), (position + 1, pair.downstream)):
                 if k == position + 1 or adapter.retrains == "upstream":  # a repaired pair: both at their own success
                     steps[k] = StepEstimate(option, model.record(option, None).own_success(), "its own success, once repaired")
-            out.append(Candidate(adapter, pair, position, up_variant, context, name, cost, cost_why, steps, variants))
+            out.append(Candidate(adapter, pair, position, up_variant, context, then, name, cost, cost_why, steps, variants))
     return out
 
 
@@ -330,7 +345,8 @@ def candidate_variants(model: PlanModel, candidate: Candidate) -> dict[str, str]
 
 
 def describe_candidate(c: Candidate, before: float) -> str:
-    where = f" (made after {context_path(c.context)})" if c.context else ""
+    where = (f" (made after {context_path(c.context)})" if c.context else "") + \
+        (f" (against {context_path(c.then)} after it)" if c.then else "")
     source = c.steps[c.position + 1].source
     cost = ("in the zoo" if c.cached
             else f"{c.cost_why} samples, {(c.success - before) * 100 / c.cost * 1e4:.1f} points per 10 k samples")
@@ -377,7 +393,7 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
         # a cached entry is asked for with the budget it was made with; a new one may use what is left
         run_budget = library.entry(best.retrained, best.variant).manifest["budget"] if best.cached else budget - spent
         adaptation = best.adapter.adapt(library, best.pair.upstream, best.pair.downstream, run_budget, seed=seed, upstream_variant=best.upstream_variant, context=best.context,
-                                        measure_episodes=measure_episodes, log=log)
+                                        measure_episodes=measure_episodes, log=log, then=best.then)
         out.adaptations.append(adaptation)
         if not adaptation.cached:
             spent += adaptation.samples
@@ -412,7 +428,8 @@ def _stop_reason(model: PlanModel, variants: dict[str, str], now: float, target:
         return f"{said}: the next repair ({describe_candidate(nxt, now)}) needs more than the {budget - spent} samples left of --budget {budget}"
     # twice the estimate: a warm start's share is a guess until the zoo has measured one
     command = nxt.adapter.command(model.library, nxt.pair.upstream, nxt.pair.downstream,
-                                  max(int(2 * nxt.cost), MIN_SUGGESTED_BUDGET), seed, nxt.upstream_variant, nxt.context)
+                                  max(int(2 * nxt.cost), MIN_SUGGESTED_BUDGET), seed, nxt.upstream_variant, nxt.context,
+                                  nxt.then)
     if not variants:
         out.missing.append(command)
     return f"{said}: the zoo has no more repairs that raise it; the next to train is `{command}` ({describe_candidate(nxt, now)})"

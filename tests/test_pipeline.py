@@ -1,9 +1,12 @@
 """The mission end to end on the shipped kinematic zoo: predict -> adapt -> execute.
 
 Predict-only must flag the misaligned pairs (each measured below 50 %); the shipped
-adaptations (cached in the zoo) must raise measured pair success by at least 30 points;
-the oracle's predicted pair success must agree with the measured one within 15 points
-on every pair.
+repairs of ours (cached in the zoo) must raise measured pair success by at least 30 points;
+the oracle's predicted pair success must agree with the measured one within 2 points on
+every pair, and the measurements must be the ones docs/figures/pairs-kinematic.json holds
+(docs/results.md quotes them). The paper's methods: Origin is trained here, on the pair where
+it converges in seconds (grasp -> lift); RM-Centroid and RM-Density used their whole budget
+on carry -> place without converging, and a plan never uses what they left.
 
 What the shipped zoo shows (see README): every pair is connected (R_i inside INIT_j)
 and none is composable in the paper's sense (R_i outside O_j). Two pairs fail often:
@@ -15,10 +18,15 @@ sees and the overlap estimators don't.
 
 from __future__ import annotations
 
+import json
+import shutil
+from pathlib import Path
+
 import pytest
 
 from retread.adaptation.adapters import get_adapter, measure_pair
 from retread.adaptation.library import Library
+from retread.adaptation.selection import repair
 from retread.domains import get_domain
 from retread.planning.executor import Executor
 from retread.planning.predict import predict
@@ -30,7 +38,9 @@ pytestmark = pytest.mark.skipif(
     not all((ZOO / o / "manifest.json").exists() for o in OPTIONS), reason="kinematic zoo not trained"
 )
 MISALIGNED = {("reach", "grasp"), ("carry", "place")}
-EPISODES = 300
+EPISODES, SEED = 300, 5
+TOLERANCE = 0.02  # |predicted - measured| pair success; docs/results.md shows each pair's gap
+PAIRS_ARTIFACT = Path(__file__).resolve().parent.parent / "docs" / "figures" / "pairs-kinematic.json"
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +56,7 @@ def prediction():
 @pytest.fixture(scope="module")
 def measured(library, prediction):
     return {
-        (p.upstream, p.downstream): measure_pair(library, (p.upstream, None), (p.downstream, None), EPISODES, seed=5)
+        (p.upstream, p.downstream): measure_pair(library, (p.upstream, None), (p.downstream, None), EPISODES, seed=SEED)
         for p in prediction.pairs
     }
 
@@ -72,28 +82,48 @@ def test_connected_is_not_composable(prediction, measured):
 def test_prediction_agrees_with_measurement(prediction, measured):
     for pair in prediction.pairs:
         key = (pair.upstream, pair.downstream)
-        assert abs(pair.predicted_success - measured[key]["rate"]) <= 0.15, (key, pair.predicted_success, measured[key])
+        assert abs(pair.predicted_success - measured[key]["rate"]) <= TOLERANCE, (key, pair.predicted_success, measured[key])
 
 
-# (method, upstream, downstream): repairs shipped in the zoo, each a cached adaptation the test only reads.
-# Ours first (they converge within the budget); the paper's where they have converged.
-REPAIRS = [("origin-finetune", "reach", "grasp"), ("rm-support", "carry", "place"),
-           ("origin", "reach", "grasp"), ("rm-centroid", "carry", "place"), ("rm-density", "carry", "place")]
+def test_pair_measurements_are_the_committed_ones(measured):
+    committed = json.loads(PAIRS_ARTIFACT.read_text())
+    assert (committed["episodes"], committed["seed"]) == (EPISODES, SEED)
+    assert {tuple(row["pair"].split("-")): row["measured"] for row in committed["pairs"]} == measured
+
+
+# (method, upstream, downstream): our repairs shipped in the zoo, each a converged adaptation the test only reads
+REPAIRS = [("origin-finetune", "reach", "grasp"), ("rm-support", "carry", "place")]
 BUDGET = 150_000
 
 
 @pytest.mark.parametrize("method, upstream, downstream", REPAIRS)
 def test_shipped_repair_raises_pair_success_by_30_points(library, measured, method, upstream, downstream):
-    adapter = get_adapter(method)
-    variant = adapter.variant(upstream, downstream)
-    if not library.has(adapter.retrained(upstream, downstream), variant):
-        pytest.skip(f"not shipped yet: retread adapt {upstream} {downstream} --method {method} --budget {BUDGET} --domain {DOMAIN}")
-    adaptation = adapter.adapt(library, upstream, downstream, BUDGET, measure_episodes=0)
-    assert adaptation.cached  # the shipped adaptation is reused, never retrained by a test
-    if not adaptation.converged:
-        pytest.skip(f"{variant} used its {adaptation.samples} samples without converging (shipped as a partial policy)")
-    after = measure_pair(library, *adaptation.pair_options(), EPISODES, seed=5)
+    adaptation = get_adapter(method).adapt(library, upstream, downstream, BUDGET, measure_episodes=0)
+    assert adaptation.cached and adaptation.converged  # the shipped adaptation is reused, never retrained by a test
+    after = measure_pair(library, *adaptation.pair_options(), EPISODES, seed=SEED)
     assert after["rate"] >= measured[(upstream, downstream)]["rate"] + 0.30
+
+
+def test_paper_origin_converges_on_grasp_lift_and_keeps_it_composable(tmp_path, monkeypatch):
+    """Origin (paper), trained here with the domain's own hyperparameters: lift retrained from grasp's real ends."""
+    for option in OPTIONS:
+        shutil.copytree(ZOO / option, tmp_path / "zoo" / option)
+    monkeypatch.chdir(tmp_path)  # its run directory goes under runs/ here
+    budget = 12_000  # lift converged independently in 4 000 samples
+    result = get_adapter("origin").adapt(Library.of(DOMAIN, zoo=tmp_path / "zoo"), "grasp", "lift", budget,
+                                         measure_episodes=EPISODES, log=lambda _: None)
+    assert result.converged and not result.cached and result.samples <= budget
+    assert result.after["measured"]["rate"] >= 0.95 and result.after["measured"]["n"] == EPISODES
+
+
+@pytest.mark.parametrize("method", ["rm-centroid", "rm-density"])
+def test_paper_result_methods_did_not_converge_on_carry_place_and_a_plan_never_uses_them(library, prediction, method):
+    variant = get_adapter(method).variant("carry", "place")
+    manifest = library.entry("carry", variant).manifest
+    assert not manifest["converged"] and manifest["steps"] == manifest["budget"] == BUDGET
+    pair = next(p for p in prediction.pairs if (p.upstream, p.downstream) == ("carry", "place"))
+    fixed = repair(library, [pair], method, BUDGET, train=False, log=lambda _: None)
+    assert fixed.variants == {} and fixed.missing == [] and "did not converge" in fixed.reasons[0]
 
 
 def test_executor_runs_the_plan_and_checks_the_goal(library):

@@ -5,7 +5,8 @@
 
 Sources, each quoted with the command that made it: the zoo manifests (read through ``retread``'s zoo),
 the evaluation ledgers ``runs/<domain>/pick_place-eval.sqlite``, the checkpoints of runs not finished yet
-(``runs/<domain>/<run>/checkpoint/state.json``) and ``docs/figures/*.json``. Nothing is simulated or
+(``runs/<domain>/<run>/checkpoint/state.json`` as committed: a run in progress rewrites its checkpoint every
+few thousand steps, which counts once it is committed) and ``docs/figures/*.json``. Nothing is simulated or
 trained: it takes seconds. ``tests/test_results_page.py`` runs ``--check``, so a number cannot drift from
 its source. Regenerate after anything that changes an artifact (a new zoo entry, a checkpoint, a benchmark).
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -67,6 +69,17 @@ def curve(points: list) -> str:
 
 def read_json(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
+
+
+def git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+
+
+def committed_checkpoints(domain: str) -> dict[str, dict]:
+    """Run directory -> the checkpoint state committed for it under ``runs/<domain>/``."""
+    paths = [p for p in git("ls-tree", "-r", "--name-only", "HEAD", f"runs/{domain}").splitlines()
+             if p.endswith("/checkpoint/state.json")]
+    return {str(Path(p).parent.parent): json.loads(git("show", f"HEAD:{p}")) for p in sorted(paths)}
 
 
 def spent(manifest: dict) -> int:
@@ -230,7 +243,7 @@ def origin_samples(library: Library, manifest: dict) -> tuple[int, bool] | None:
     if library.has(downstream, origin):
         m = library.entry(downstream, origin).manifest
         return spent(m), m["converged"]
-    state = read_json(ROOT / default_run_dir(library.domain, origin, manifest["seed"]) / "checkpoint" / "state.json")
+    state = committed_checkpoints(library.domain.name).get(str(default_run_dir(library.domain, origin, manifest["seed"])))
     return (state["steps"], False) if state else None
 
 
@@ -271,17 +284,15 @@ def repairs_section(library: Library) -> list[str]:
 def unfinished_section(library: Library) -> list[str]:
     names = {e.manifest["name"] for e in library.entries()}
     rows = []
-    for state_path in sorted((ROOT / "runs" / library.domain.name).glob("*/checkpoint/state.json")):
-        run = state_path.parent.parent
-        if re.sub(r"-seed\d+$", "", run.name) in names:
+    for run, state in committed_checkpoints(library.domain.name).items():
+        if re.sub(r"-seed\d+$", "", Path(run).name) in names:
             continue  # published: its zoo entry says more
-        state = json.loads(state_path.read_text())
-        rows.append([f"`{rel(run)}`", f"{state['steps']:,}", curve(state["curve"]), pct(state["best_success"])])
+        rows.append([f"`{run}`", f"{state['steps']:,}", curve(state["curve"]), pct(state["best_success"])])
     if not rows:
         return []
     return ["### Runs not finished", "",
-            "Checkpoints (`runs/<domain>/<run>/checkpoint/state.json`) of runs that have not converged or used their budget "
-            "yet; the command that started one resumes it (a larger `--budget` or `--steps` continues it).", "",
+            "Committed checkpoints (`runs/<domain>/<run>/checkpoint/state.json`) of runs that have not converged or used "
+            "their budget yet; the command that started one resumes it (a larger `--budget` or `--steps` continues it).", "",
             *table(["run", "steps so far", "eval success at each check", "best"], rows)]
 
 

@@ -1,10 +1,10 @@
-"""Origin and result sets, and the record of an option the oracle reasons about.
+"""The record of an option the oracle reasons about: its origin and result sets and its episodes.
 
-- ``OriginSet``: start states an option was actually trained from (O_j).
-- ``ResultSet``: states where rollouts of the option actually ended, from
-  starts drawn from its own origin set (R_i), each with a success flag.
+- origin: start states the option was actually trained from (O_j);
+- result: states where rollouts of the option actually ended, from starts drawn
+  from its own origin set (R_i), each with a success flag.
 
-Both are :class:`~retread.skills.samples.SampleSet` files with a fixed kind.
+Each is a :class:`~retread.skills.samples.SampleSet` of its own kind.
 """
 
 from __future__ import annotations
@@ -15,22 +15,6 @@ import numpy as np
 
 from retread.skills.option import OptionSpec
 from retread.skills.samples import SampleSet
-
-
-class _Role:
-    kind: str
-
-    @classmethod
-    def load(cls, path, regenerate: str = "") -> SampleSet:
-        return SampleSet.load(path, kind=cls.kind, regenerate=regenerate)
-
-
-class OriginSet(_Role):
-    kind = "origin"
-
-
-class ResultSet(_Role):
-    kind = "result"
 
 
 @dataclass

@@ -9,13 +9,13 @@ success is *measured* (adaptation, evaluation) and what the executor builds on.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from retread.domains.base import Continue, Domain, OwnOrigin, StartDistribution
+from retread.skills.option import Policy
 
-Policy = Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import shlex
-import sys
 from pathlib import Path
 
 from retread.domains.base import BroadInit, Domain, OptionTask, OwnOrigin, StartDistribution
@@ -44,10 +42,6 @@ def option_config(domain: Domain, option: str, **overrides) -> TrainConfig:
 
 def default_run_dir(domain: Domain, name: str, seed: int) -> Path:
     return Path("runs") / domain.name / f"{name}-seed{seed}"
-
-
-def command_line() -> str:
-    return " ".join(shlex.quote(a) for a in ["retread", *sys.argv[1:]]) if sys.argv else "retread"
 
 
 @validated(unchecked=("domain",))

@@ -61,16 +61,6 @@ class Policy(Protocol):
     def __call__(self, observation: np.ndarray) -> np.ndarray: ...
 
 
-class CallablePolicy:
-    """Any function obs -> action used as a policy."""
-
-    def __init__(self, fn: Callable[[np.ndarray], np.ndarray]):
-        self.fn = fn
-
-    def __call__(self, observation: np.ndarray) -> np.ndarray:
-        return np.asarray(self.fn(observation), dtype=np.float32)
-
-
 class SB3Policy:
     """A Stable-Baselines3 model used deterministically."""
 

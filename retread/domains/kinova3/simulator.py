@@ -457,10 +457,6 @@ class Kinova3Base(Simulator):
         d.qpos[self.arm_qpos] = q
         return q, converged
 
-    def set_arm(self, q) -> None:
-        self.d.qpos[self.arm_qpos] = q
-        self.d.qvel[self.arm_qvel] = 0.0
-
     def set_gripper(self, qpos, command: float) -> None:
         """Finger joint angles (6) and the gripper command state (-1 open ... 1 closed)."""
         self.d.qpos[self.grip_qpos] = qpos

@@ -392,8 +392,9 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
         tried.add(best.variant)
         # a cached entry is asked for with the budget it was made with; a new one may use what is left
         run_budget = library.entry(best.retrained, best.variant).manifest["budget"] if best.cached else budget - spent
-        adaptation = best.adapter.adapt(library, best.pair.upstream, best.pair.downstream, run_budget, seed=seed, upstream_variant=best.upstream_variant, context=best.context,
-                                        measure_episodes=measure_episodes, log=log, then=best.then)
+        adaptation = best.adapter.adapt(library, best.pair.upstream, best.pair.downstream, run_budget, seed=seed,
+                                        upstream_variant=best.upstream_variant, context=best.context, then=best.then,
+                                        measure_episodes=measure_episodes, log=log)
         out.adaptations.append(adaptation)
         if not adaptation.cached:
             spent += adaptation.samples

@@ -16,8 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from retread.errors import RetreadError, validated
-from retread.adaptation.selection import DEFAULT_TARGET
-from retread.planning.predict import DEFAULT_DOMAIN
+from retread.defaults import DEFAULT_DOMAIN, DEFAULT_TARGET
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Plan, predict, adapt and execute sequences of trained options.")
 zoo_app = typer.Typer(no_args_is_help=True, help="Inspect the shipped trained options.")

@@ -23,6 +23,7 @@ from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context,
                                          context_suffixes, final, get_adapter)
 from retread.adaptation.library import Library
 from retread.composability.oracle import PairPrediction
+from retread.defaults import DEFAULT_TARGET
 from retread.errors import RetreadError, choose
 from retread.skills.zoo import ZooEntry
 
@@ -34,8 +35,6 @@ def method_names() -> tuple[str, ...]:
 
 # A warm-started policy starts close to the answer; until the zoo has measured it, assume it needs this share.
 WARM_START_COST = 0.5
-#: the task success the plan-level repair aims for (``retread repair --target``, ``run --method auto``)
-DEFAULT_TARGET = 0.9
 
 
 @dataclass

@@ -45,7 +45,8 @@ from retread.adaptation.library import Library
 from retread.errors import RetreadError, choose, validated
 from retread.planning import htn
 from retread.planning.pool import default_workers, spawn_pool
-from retread.planning.predict import DEFAULT_DOMAIN, initial_facts, make_oracle
+from retread.defaults import DEFAULT_DOMAIN
+from retread.planning.predict import initial_facts, make_oracle
 from retread.skills.io import write_bytes_atomic
 from retread.stats import wilson_interval
 

@@ -9,12 +9,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from retread.composability.oracle import Oracle, PairPrediction, SequencePrediction
+from retread.defaults import DEFAULT_DOMAIN
 from retread.planning import htn
 from retread.adaptation.library import Library
 from retread.errors import RetreadError, validated
 
-#: the robot (robosuite + MuJoCo); ``kinematic`` is the fast numpy domain for tests and quick demos
-DEFAULT_DOMAIN = "kinova3"
 
 
 @dataclass

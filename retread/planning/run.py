@@ -8,11 +8,13 @@ from typing import Callable
 import numpy as np
 
 from retread.adaptation.library import Library
-from retread.adaptation.selection import DEFAULT_TARGET, Repair, method_names, repair
+from retread.adaptation.selection import Repair, method_names, repair
+from retread.defaults import DEFAULT_TARGET
 from retread.errors import RetreadError, choose, validated
 from retread.planning.executor import EpisodeReport, Executor
 from retread.planning.pool import spawn_pool
-from retread.planning.predict import DEFAULT_DOMAIN, TaskPrediction, predict
+from retread.defaults import DEFAULT_DOMAIN
+from retread.planning.predict import TaskPrediction, predict
 from retread.stats import rate_with_interval
 
 

@@ -17,8 +17,8 @@ import sys
 import time
 from pathlib import Path
 
-from retread.planning.predict import DEFAULT_DOMAIN
-from retread.planning.run import plan_and_execute
+import retread
+from retread.defaults import DEFAULT_DOMAIN
 
 FIGURES = Path(__file__).resolve().parent.parent / "docs" / "figures"
 
@@ -35,8 +35,8 @@ def main() -> None:
     args = parser.parse_args()
 
     start = time.perf_counter()
-    report = plan_and_execute(args.task, args.domain, method=args.method, episodes=args.episodes, seed=args.seed,
-                              workers=args.workers)
+    report = retread.plan_and_execute(args.task, args.domain, method=args.method, episodes=args.episodes, seed=args.seed,
+                                      workers=args.workers)
     wall = time.perf_counter() - start
     success, predicted = report.success, report.prediction.sequence
     print(f"{args.task} on {args.domain}, method={args.method}: measured {success['rate']:.1%} "

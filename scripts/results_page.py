@@ -22,10 +22,10 @@ from pathlib import Path
 
 from retread.adaptation.adapters import get_adapter, pair_label
 from retread.adaptation.library import Library
+from retread.defaults import DEFAULT_DOMAIN
 from retread.domains import domain_names
 from retread.domains.training import default_run_dir
 from retread.planning.evaluation import Ledger, load_report, sequence_label
-from retread.planning.predict import DEFAULT_DOMAIN
 
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = ROOT / "docs" / "figures"

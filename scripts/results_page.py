@@ -131,7 +131,8 @@ def headline_rows(domain: str) -> list[tuple[str, dict[str, tuple[str, str]]]]:
         run = read_json(run_path(domain, method))
         runs[method] = ((f"**{ci(run['measured']['task_success'])}** ({run['episodes']} episodes)", run["command"]) if run
                         else ("not measured yet", f"python benchmarks/task_success.py --domain {domain} --method {method}"))
-    rows = [("the whole task, with replanning", runs)]
+    # a domain whose whole task has no run yet (the door while its options train) gets no row, not a promise
+    rows = [("the whole task, with replanning", runs)] if any(read_json(run_path(domain, m)) for m in HEADLINE_METHODS) else []
     found = protocol(domain)
     if found is not None:
         report, meta = found

@@ -76,7 +76,7 @@ def predict_cmd(
 def run_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
-    method: str = typer.Option("auto", help="repair for pairs judged not composable: auto, none, origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune"),
+    method: str = typer.Option("auto", help="auto (plan-level repair), none, or one adaptation method for every pair judged not composable (see `retread adapt --help`)"),
     budget: int = typer.Option(0, help="env steps the repair may train for (0: only repairs already in the zoo; "
                                        "auto: for the whole plan, a named method: per pair)"),
     target: float = typer.Option(DEFAULT_TARGET, help="auto: the predicted task success the plan-level repair aims for"),
@@ -267,7 +267,7 @@ def evaluate_option_cmd(
 def evaluate_cmd(
     task: str = typer.Argument("pick_place"),
     domain: str = DomainOpt,
-    variants: str = typer.Option("independent", help="comma-separated: independent, auto (the repair `run --method auto` picks per pair) and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune)"),
+    variants: str = typer.Option("independent", help="comma-separated: independent, auto (the plan-level repair `run --method auto` uses, from the zoo) and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune)"),
     sets: int = typer.Option(100, help="sets per sequence (the paper: 100)"),
     episodes_per_set: int = typer.Option(10, help="episodes per set (the paper: 10)"),
     seed: int = typer.Option(0),

@@ -55,24 +55,38 @@ def train_independent(
     run_dir: Path | None = None,
     publish_to_zoo: bool = True,
     force: bool = False,
+    reuse: Domain | None = None,
     progress: bool = True,
     log=print,
 ) -> tuple[TrainResult, ZooEntry | None]:
     """Train ``option`` from its own origin stager (the paper's independent training).
 
-    Publishing refuses a run that did not converge or measures below the zoo's entry unless ``force``.
+    ``reuse``: another domain whose zoo entry of the same option the policy starts from (its
+    ``finetune_kwargs`` apply), so a skill trained on one task is carried to another instead of trained anew;
+    the two domains' observation and action spaces must match. Its first evaluation, at step 0, is the reused
+    policy as it is. Publishing refuses a run that did not converge or measures below the zoo's entry unless
+    ``force``.
     """
     config = option_config(domain, option, total_steps=steps, seed=seed)
-    run_dir = run_dir or default_run_dir(domain, option, config.seed)
+    warm_start, parent = None, {}
+    if reuse is not None:
+        source = read_entry(locate_entry(reuse.zoo_dir, option, None, reuse.name))
+        warm_start = source.path / "model.zip"
+        parent = {"reused_from": {"domain": reuse.name, "option": option, "model.zip": source.manifest["files"]["model.zip"]}}
+    name = option if reuse is None else f"{option}-from-{reuse.name}"
+    run_dir = run_dir or default_run_dir(domain, name, config.seed)
     result = TrainResult.from_run(run_dir) if force else None  # publishing refused a finished run: --force takes it as it is
     if result is None or not (result.converged or result.steps >= config.total_steps):
-        result = train(option_job(domain, option), config, run_dir, resume=resume, progress=progress, log=log)
+        result = train(option_job(domain, option, warm_start=warm_start), config, run_dir, resume=resume,
+                       progress=progress, log=log)
     entry = None
     if publish_to_zoo:
+        command = f"retread train {option} --domain {domain.name} --seed {config.seed} --steps {config.total_steps}"
         entry = publish(
             run_dir,
             domain.zoo_dir / option,
-            {"name": option, "kind": "independent", "command": f"retread train {option} --domain {domain.name} --seed {config.seed} --steps {config.total_steps}"},
+            {"name": option, "kind": "independent", **parent,
+             "command": command + (f" --reuse {reuse.name}" if reuse is not None else "")},
             force=force,
         )
     return result, entry

@@ -354,6 +354,8 @@ class _Trainer:
         # only now: a resume refused above leaves the run's files as they were
         write_bytes_atomic(self.run_dir / "config.yml", yaml.safe_dump(cfg.to_dict(), sort_keys=True).encode())
         self._model = model
+        if not checkpointed and self.job.warm_start is not None:
+            self.evaluate_for_convergence(0)  # the warm start as it is: the curve's first point, and done if it already works
         remaining = cfg.total_steps - int(model.num_timesteps)
         if self.state["converged_at"] is None and remaining > 0:
             self._learn(model, remaining)

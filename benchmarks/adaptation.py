@@ -28,7 +28,7 @@ from retread.adaptation.library import Library
 from retread.domains import get_domain
 from retread.errors import RunInUseError
 from retread.planning.figures import training_samples_bars
-from retread.planning.predict import DEFAULT_DOMAIN
+from retread.defaults import DEFAULT_DOMAIN
 from retread.skills.zoo import adapted_manifests
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from retread.planning.calibration import HELD_OUT_SEED, calibrate
-from retread.planning.predict import DEFAULT_DOMAIN
+from retread.defaults import DEFAULT_DOMAIN
 from retread.skills.io import write_bytes_atomic
 
 

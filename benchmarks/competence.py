@@ -27,7 +27,7 @@ from retread.adaptation.library import Library
 from retread.composability.oracle import COMPETENCE_METRICS, CompetenceModel
 from retread.domains.base import StatePool
 from retread.domains.chain import measure_chain
-from retread.planning.predict import DEFAULT_DOMAIN
+from retread.defaults import DEFAULT_DOMAIN
 from retread.stats import rate_with_interval
 
 

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from retread.planning.evaluation import evaluate
-from retread.planning.predict import DEFAULT_DOMAIN
+from retread.defaults import DEFAULT_DOMAIN
 
 
 def episodes_per_second(workers: int, args, ledger: Path) -> float:

@@ -19,7 +19,8 @@ import time
 
 from retread.adaptation.adapters import measure_pair
 from retread.adaptation.library import Library
-from retread.planning.predict import DEFAULT_DOMAIN, predict
+from retread.defaults import DEFAULT_DOMAIN
+from retread.planning.predict import predict
 
 
 def main() -> None:

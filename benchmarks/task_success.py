@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 import retread
-from retread.defaults import DEFAULT_DOMAIN
 
 FIGURES = Path(__file__).resolve().parent.parent / "docs" / "figures"
 
@@ -26,7 +25,7 @@ FIGURES = Path(__file__).resolve().parent.parent / "docs" / "figures"
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="pick_place")
-    parser.add_argument("--domain", default=DEFAULT_DOMAIN)
+    parser.add_argument("--domain", default=None, help="default: the task's (open_door: kinova3-door, else kinova3)")
     parser.add_argument("--method", default="auto")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
@@ -39,10 +38,10 @@ def main() -> None:
                                       workers=args.workers)
     wall = time.perf_counter() - start
     success, predicted = report.success, report.prediction.sequence
-    print(f"{args.task} on {args.domain}, method={args.method}: measured {success['rate']:.1%} "
+    print(f"{args.task} on {report.domain}, method={args.method}: measured {success['rate']:.1%} "
           f"[{success['low']:.1%}, {success['high']:.1%}] over {args.episodes} episodes, predicted {predicted.success:.1%}; "
           f"{wall:.0f} s")
-    path = args.json or FIGURES / f"run-{args.domain}-{args.method}.json"
+    path = args.json or FIGURES / f"run-{report.domain}-{args.method}.json"
     path.write_text(json.dumps({"command": shlex.join(["python", "benchmarks/task_success.py", *sys.argv[1:]]),
                                 "episodes": args.episodes, "seed": args.seed, "workers": args.workers,
                                 "wall_time_s": wall, **report.to_dict()}, indent=2, default=float) + "\n")

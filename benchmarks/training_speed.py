@@ -23,7 +23,7 @@ import shlex
 import sys
 import time
 
-from retread.planning.predict import DEFAULT_DOMAIN
+from retread.defaults import DEFAULT_DOMAIN
 
 
 def _run(domain_name: str, option: str, steps: int, threads: int, n_envs: int, barrier, queue) -> None:

@@ -24,6 +24,8 @@ app.add_typer(zoo_app, name="zoo")
 console = Console()
 
 DomainOpt = typer.Option(DEFAULT_DOMAIN, "--domain", "-d", help="kinova3 (robosuite/MuJoCo, the robot) or kinematic (fast numpy, for tests and demos)")
+TaskDomainOpt = typer.Option(None, "--domain", "-d", help="default: the task's (kinova3, the robot; open_door: kinova3-door, "
+                                                          "its door scene); kinematic: fast numpy, for tests and demos")
 
 
 def _pct(x: float) -> str:
@@ -52,7 +54,7 @@ def _prediction_table(prediction) -> Table:
 @validated
 def predict_cmd(
     task: str = typer.Argument("pick_place"),
-    domain: str = DomainOpt,
+    domain: Optional[str] = TaskDomainOpt,
     estimator: str = typer.Option("competence", help="competence, coverage, classifier or connected: which one gives the verdict"),
     threshold: float = typer.Option(0.8, help="overlap at or above which a pair is called composable"),
     seed: int = typer.Option(0),
@@ -75,7 +77,7 @@ def predict_cmd(
 @validated
 def run_cmd(
     task: str = typer.Argument("pick_place"),
-    domain: str = DomainOpt,
+    domain: Optional[str] = TaskDomainOpt,
     method: str = typer.Option("auto", help="auto (plan-level repair), none, or one adaptation method for every pair judged not composable (see `retread adapt --help`)"),
     budget: int = typer.Option(0, help="env steps the repair may train for (0: only repairs already in the zoo; "
                                        "auto: for the whole plan, a named method: per pair)"),
@@ -126,7 +128,7 @@ def run_cmd(
 @validated
 def repair_cmd(
     task: str = typer.Argument("pick_place"),
-    domain: str = DomainOpt,
+    domain: Optional[str] = TaskDomainOpt,
     target: float = typer.Option(DEFAULT_TARGET, help="the predicted task success to reach"),
     budget: int = typer.Option(0, help="env steps the whole plan's repairs may train for (0: only what the zoo has)"),
     seed: int = typer.Option(0),
@@ -138,7 +140,7 @@ def repair_cmd(
     from retread.planning.predict import predict
 
     plan = predict(task, domain, seed=seed)
-    library = Library.of(domain)
+    library = Library.of(plan.domain)
     fixes = repair_plan(library, plan.pairs, target=target, budget=budget, seed=seed, train=budget > 0, log=console.log)
     console.print("plan: " + " → ".join(str(s) for s in plan.plan))
     for reason in fixes.reasons:
@@ -269,7 +271,7 @@ def evaluate_option_cmd(
 @validated
 def evaluate_cmd(
     task: str = typer.Argument("pick_place"),
-    domain: str = DomainOpt,
+    domain: Optional[str] = TaskDomainOpt,
     variants: str = typer.Option("independent", help="comma-separated: independent, auto (the plan-level repair `run --method auto` uses, from the zoo) and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune)"),
     sets: int = typer.Option(100, help="sets per sequence (the paper: 100)"),
     episodes_per_set: int = typer.Option(10, help="episodes per set (the paper: 10)"),

@@ -168,6 +168,12 @@ def test_the_planner_plans_from_door_facts(facts, plan):
     assert [str(s) for s in htn.plan("open_door", {**start, **facts})] == plan
 
 
+def test_the_door_task_runs_in_the_door_scene_unless_told_otherwise():
+    assert htn.task_domain("open_door") == "kinova3-door"
+    assert htn.task_domain("pick_place") == "kinova3"
+    assert htn.task_domain("open_door", "kinematic") == "kinematic"
+
+
 # --- scene ------------------------------------------------------------------------------------
 
 

@@ -45,7 +45,6 @@ from retread.adaptation.library import Library
 from retread.errors import RetreadError, choose, validated
 from retread.planning import htn
 from retread.planning.pool import default_workers, spawn_pool
-from retread.defaults import DEFAULT_DOMAIN
 from retread.planning.predict import initial_facts, make_oracle
 from retread.skills.io import write_bytes_atomic
 from retread.stats import wilson_interval
@@ -602,7 +601,7 @@ def _run_ray(tasks: list[SetTask], workers: int, address: str | None, on_result:
 @validated
 def evaluate(
     task: str = "pick_place",
-    domain: str = DEFAULT_DOMAIN,
+    domain: str | None = None,
     variants: Sequence[str] = (INDEPENDENT,),
     sets: int = 100,
     episodes_per_set: int = 10,
@@ -636,7 +635,7 @@ def evaluate(
     for variant in variants:
         choose("variant", variant, variant_names())
     workers = workers if workers is not None else default_workers()
-    library = Library.of(domain, zoo=zoo)
+    library = Library.of(htn.task_domain(task, domain), zoo=zoo)
     plan = _plan(task, chain)
     labels = start_labels(plan)
     default_ledger = ledger is None

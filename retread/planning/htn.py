@@ -39,6 +39,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from retread.defaults import DEFAULT_DOMAIN
 from retread.errors import RetreadError, choose, did_you_mean
 from retread.registrations import remember
 
@@ -323,6 +324,7 @@ class TaskSpec:
     requires: tuple[tuple[str, str, str], ...] = ()
     constants: tuple[tuple[str, str], ...] = ()  # extra roles with fixed objects
     rigid: tuple[tuple[str, str, str], ...] = ()  # (relation, from role, to role)
+    default_domain: str | None = None  # the domain it runs in when none is named (None: retread's default)
 
     @property
     def fact_names(self) -> tuple[str, ...]:
@@ -424,6 +426,7 @@ OPEN_DOOR = TaskSpec(
     ),
     constants=(("handle", "handle"),),  # every door has one handle, named 'handle'
     rigid=(("handle_of", "door", "handle"),),
+    default_domain="kinova3-door",  # the same arm and home pose before robosuite's door: a scene of its own
 )
 
 TASKS: dict[str, TaskSpec] = {spec.name: spec for spec in (PICK_PLACE, OPEN_DOOR)}
@@ -603,6 +606,11 @@ def _explain_failure(spec: TaskSpec, facts: dict[str, bool], args: tuple[str, ..
 
 
 # --- public API ----------------------------------------------------------
+
+
+def task_domain(task: str, domain: str | None = None) -> str:
+    """``domain``, or the one ``task`` runs in when none is named."""
+    return domain or _task(task).default_domain or DEFAULT_DOMAIN
 
 
 def task_names() -> list[str]:

@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from retread.composability.oracle import Oracle, PairPrediction, SequencePrediction
-from retread.defaults import DEFAULT_DOMAIN
 from retread.planning import htn
 from retread.adaptation.library import Library
 from retread.errors import RetreadError, validated
@@ -50,7 +49,7 @@ def make_oracle(library: Library, *, estimator: str = "competence", threshold: f
 @validated
 def predict(
     task: str,
-    domain: str = DEFAULT_DOMAIN,
+    domain: str | None = None,
     *,
     estimator: str = "competence",
     threshold: float = 0.8,
@@ -60,12 +59,12 @@ def predict(
     """Plan ``task`` and predict every pair and the whole sequence, without executing anything.
 
     ``variants`` maps an option name to an adapted zoo entry to use instead of
-    the independent one.
+    the independent one. ``domain`` defaults to the task's own (``open_door``: ``kinova3-door``).
     """
     if variants is not None and not isinstance(variants, dict):
         raise RetreadError(f"variants must map option names to adapted zoo entries, got {variants!r}")
     plan = htn.plan(task, initial_facts(task))
-    library = Library.of(domain)
+    library = Library.of(htn.task_domain(task, domain))
     oracle = make_oracle(library, estimator=estimator, threshold=threshold, seed=seed)  # bad input fails first
     variants = {step.option: (variants or {}).get(step.option) for step in plan}
     records = [library.record(step.option, variants[step.option]) for step in plan]

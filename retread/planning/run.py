@@ -12,8 +12,8 @@ from retread.adaptation.selection import Repair, method_names, repair
 from retread.defaults import DEFAULT_TARGET
 from retread.errors import RetreadError, choose, validated
 from retread.planning.executor import EpisodeReport, Executor
+from retread.planning.htn import task_domain
 from retread.planning.pool import spawn_pool
-from retread.defaults import DEFAULT_DOMAIN
 from retread.planning.predict import TaskPrediction, predict
 from retread.stats import rate_with_interval
 
@@ -96,7 +96,7 @@ def _run_episodes(domain: str, zoo, task: str, variants: dict, max_replans: int,
 @validated
 def plan_and_execute(
     task: str = "pick_place",
-    domain: str = DEFAULT_DOMAIN,
+    domain: str | None = None,
     *,
     method: str = "auto",
     episodes: int = 20,
@@ -118,6 +118,7 @@ def plan_and_execute(
     worker count; ``workers > 1`` runs chunks of episodes on a process pool, one simulator per worker.
     """
     choose("method", method, method_names())
+    domain = task_domain(task, domain)
     independent = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed)
     library = Library.of(domain)
     fixes = repair(library, independent.pairs, method, budget, seed=seed, train=budget > 0, target=target, log=log)

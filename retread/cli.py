@@ -319,7 +319,7 @@ def evaluate_cmd(
 @validated
 def plot_cmd(
     kind: str = typer.Argument(..., help="success (Fig. 9), samples (Fig. 10), sets (Figs. 6-8) or calibration"),
-    domain: str = DomainOpt,
+    domain: Optional[str] = TaskDomainOpt,
     task: str = typer.Option("pick_place", help="the task whose default ledger to read"),
     ledger: Optional[Path] = typer.Option(None, help="evaluation ledger (success, calibration); default runs/<domain>/<task>-eval.sqlite"),
     pair: Optional[tuple[str, str]] = typer.Option(None, "--pair", help="sets: UPSTREAM DOWNSTREAM, e.g. --pair reach grasp"),
@@ -332,9 +332,10 @@ def plot_cmd(
     from retread.errors import choose
     from retread.planning import figures
     from retread.planning.evaluation import INDEPENDENT, load_report
+    from retread.planning.htn import task_domain
 
     choose("plot", kind, ("success", "samples", "sets", "calibration"))
-    library = Library.of(domain)
+    library = Library.of(task_domain(task, domain))
     figures_dir = Path("runs") / library.domain.name / "figures"
     ledger = ledger or Path("runs") / library.domain.name / f"{task}-eval.sqlite"
     if kind == "success":

@@ -171,6 +171,27 @@ def test_a_toy_domain_plans_trains_predicts_and_executes(registries, tmp_path, m
     env.close()
 
 
+class OtherPointer(toy_domain.PointerDomain):
+    """The toy scene as a second domain, to carry an option into."""
+
+    name = "toy-copy"
+
+
+def test_an_option_reused_from_another_domain_starts_from_its_policy(tmp_path, monkeypatch):
+    monkeypatch.setattr(training_module, "option_config", tiny_config)
+    monkeypatch.chdir(tmp_path)
+    source, target = toy_domain.PointerDomain(tmp_path / "zoo"), OtherPointer(tmp_path / "zoo-copy")
+    _, trained = training_module.train_independent(source, "approach", progress=False, log=lambda _: None, force=True)
+    _, reused = training_module.train_independent(target, "approach", reuse=source, progress=False,
+                                                  log=lambda _: None, force=True)
+    assert reused.path == tmp_path / "zoo-copy" / "approach"
+    assert reused.manifest["reused_from"] == {"domain": "toy", "option": "approach",
+                                              "model.zip": trained.manifest["files"]["model.zip"]}
+    assert reused.manifest["curve"][0][0] == 0  # evaluated as it came, before any update
+    assert reused.manifest["command"].endswith("--reuse toy")
+    assert (tmp_path / "runs" / "toy-copy" / "approach-from-toy-seed0").is_dir()
+
+
 @pytest.mark.slow
 def test_the_custom_task_example_runs_on_two_workers():
     run = subprocess.run([sys.executable, str(ROOT / "examples" / "custom_task.py"), "--episodes", "4", "--workers", "2"],

@@ -30,7 +30,12 @@ default:
     net_arch: [256, 256]
 
 # from scratch, for the handle (the reuse baseline: the cup's reach and grasp load here as they are)
-reach: {}
+reach:
+  # --reuse kinova3: updating from the first step (learning_starts 0) wrecked the cup's reach here -- its critic
+  # knows the cup's reward, and 20k steps later the hand ended ~1 m from the lever (eval 0 % at 10k and 20k);
+  # the cup's policy first fills the buffer with approaches to the lever, then learning starts
+  finetune_kwargs:
+    learning_starts: 10000
 grasp: {}
 # scripted OSC: turn 48-51 steps of its 100, pull 15-19 of 100 (scripts/door_scripted.py); one DOF each, dense
 # arc shaping: budgeted like the cup's lift and carry, which converged in 10k and 40k steps

@@ -432,10 +432,14 @@ class _Trainer:
         policy = SB3Policy(kept)
         save_model(kept, self.run_dir / "model.zip")
         self.write_manifest(self.run_dir, int(model.num_timesteps), ("model.zip",))
-        self.recorder.to_set(cfg.seed).save(self.run_dir / "origin.npz")
 
         self.log(f"[{job.option}] rolling out {cfg.result_episodes} result episodes and {cfg.probe_episodes} probe episodes")
         results = rollout(self.eval_env, policy, cfg.result_episodes, seed=cfg.seed + 30_000)
+        if not self.recorder.features:  # a warm start that worked before any training episode: it ran from these
+            for episode in results:
+                self.recorder.add({"start_features": episode.start_features, "start_state": episode.start_state,
+                                   "is_success": episode.success})
+        self.recorder.to_set(cfg.seed).save(self.run_dir / "origin.npz")
         result_set = SampleSet(
             "result",
             job.option,

@@ -282,6 +282,37 @@ def repairs_section(library: Library) -> list[str]:
             "Eval success at each check:", "", *curves, ""]
 
 
+def reuse_section(library: Library) -> list[str]:
+    """Options carried over from another domain's zoo (``retread train OPTION --reuse DOMAIN``), against training
+    them here from scratch (the committed checkpoint of ``runs/<domain>/<option>-seed<seed>``)."""
+    checkpoints = committed_checkpoints(library.domain.name)
+    rows = []
+    for entry in library.entries():
+        m = entry.manifest
+        if "reused_from" not in m:
+            continue
+        reused = spent(m)
+        scratch_run = f"runs/{library.domain.name}/{m['option']}-seed{m['seed']}"
+        state = checkpoints.get(scratch_run)
+        if state is None:
+            scratch, ratio = "not measured", "-"
+        elif state["converged_at"] is not None:
+            scratch, ratio = f"{state['converged_at']:,}", f"{reused / state['converged_at']:.2f}"
+        else:
+            scratch = f"not converged in {state['steps']:,} (eval {curve(state['curve'])})"
+            ratio = f"< {reused / state['steps']:.2f}"
+        as_it_came = pct(m["curve"][0][1]) if m["curve"] and m["curve"][0][0] == 0 else "-"
+        rows.append([m["option"], m["reused_from"]["domain"], as_it_came, f"{reused:,}", scratch, ratio, f"`{m['command']}`"])
+    if not rows:
+        return []
+    return ["### Options reused from another domain", "",
+            "The policy of another domain's zoo entry, evaluated here as it came (step 0, 30 episodes), then fine-tuned "
+            "from this domain's origin until it converged; against the same option trained here from scratch "
+            f"(`retread train OPTION --domain {library.domain.name} --no-publish`, whose committed checkpoint is read).", "",
+            *table(["option", "reused from", "success as it came", "samples, reused", "samples, from scratch",
+                    "reused / scratch", "command"], rows)]
+
+
 def unfinished_section(library: Library) -> list[str]:
     names = {e.manifest["name"] for e in library.entries()}
     rows = []
@@ -373,7 +404,7 @@ def page() -> str:
     for domain in ordered_domains():
         library = Library.of(domain)
         lines += [f"## {domain}", ""]
-        for section in (zoo_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
+        for section in (zoo_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
                         unfinished_section(library), runs_section(domain), protocol_section(domain), speed_section(domain)):
             lines += section
     return "\n".join(lines).rstrip() + "\n"

@@ -19,21 +19,20 @@ import time
 
 from retread.adaptation.adapters import measure_pair
 from retread.adaptation.library import Library
-from retread.defaults import DEFAULT_DOMAIN
 from retread.planning.predict import predict
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="pick_place")
-    parser.add_argument("--domain", default=DEFAULT_DOMAIN)
+    parser.add_argument("--domain", default=None, help="default: the task's (open_door: kinova3-door, else kinova3)")
     parser.add_argument("--episodes", type=int, default=300)
     parser.add_argument("--seed", type=int, default=5)
     parser.add_argument("--json", default=None, help="also write the rows to this file")
     args = parser.parse_args()
 
     prediction = predict(args.task, args.domain, seed=args.seed)
-    library = Library.of(args.domain)
+    library = Library.of(prediction.domain)
     rows = []
     print(f"{'pair':<16} {'connected':>9} {'coverage':>9} {'predicted':>9}   measured (n={args.episodes})")
     for pair in prediction.pairs:
@@ -49,7 +48,7 @@ def main() -> None:
     print(f"whole sequence predicted {sequence.success:.1%} [{sequence.low:.1%}, {sequence.high:.1%}]")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"command": shlex.join(["python", "benchmarks/pairs.py", *sys.argv[1:]]), "domain": args.domain,
+            json.dump({"command": shlex.join(["python", "benchmarks/pairs.py", *sys.argv[1:]]), "domain": prediction.domain,
                        "task": args.task, "episodes": args.episodes, "seed": args.seed, "pairs": rows}, f, indent=2)
 
 

@@ -37,9 +37,11 @@ def _interval(d: dict) -> str:
 
 
 def _prediction_table(prediction) -> Table:
+    from retread.composability.oracle import ESTIMATORS
+
     table = Table(title=f"{prediction.task} on {prediction.domain}: pair predictions (no execution)")
     table.add_column("pair")
-    for name in ("competence", "coverage", "classifier", "connected"):
+    for name in ESTIMATORS:
         table.add_column(f"{name}\noverlap → P(pair)", justify="right")
     table.add_column("R_i among\nO_j's starts", justify="right")
     table.add_column("verdict")
@@ -55,7 +57,8 @@ def _prediction_table(prediction) -> Table:
 def predict_cmd(
     task: str = typer.Argument("pick_place"),
     domain: Optional[str] = TaskDomainOpt,
-    estimator: str = typer.Option("competence", help="competence, coverage, classifier or connected: which one gives the verdict"),
+    estimator: str = typer.Option("competence", help="competence, value, coverage, classifier or connected: which one gives the "
+                                                     "verdict; the sequence multiplies value's model under value, else competence's"),
     threshold: float = typer.Option(0.8, help="overlap at or above which a pair is called composable"),
     seed: int = typer.Option(0),
     as_json: bool = typer.Option(False, "--json", help="print the prediction as JSON"),

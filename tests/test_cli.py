@@ -44,10 +44,23 @@ def test_predict_json_is_deterministic(capsys):
 
 
 @needs_zoo
-def test_predict_constructs_no_simulator():
+def test_predict_value_estimator_is_a_column_and_gives_the_sequence(capsys):
+    from retread.composability.oracle import ESTIMATORS
+
+    assert main(["predict", "pick_place", "--domain", "kinematic", "--estimator", "value", "--json"]) == 0
+    pairs = json.loads(capsys.readouterr().out)["pairs"]
+    assert all(p["estimator"] == "value" and list(p["estimates"]) == list(ESTIMATORS) for p in pairs)
+    assert main(["predict", "pick_place", "--domain", "kinematic", "--estimator", "value"]) == 0
+    table = capsys.readouterr().out
+    assert "value" in table and "predicted sequence success (value)" in table
+
+
+@needs_zoo
+@pytest.mark.parametrize("estimator", ["competence", "value"])
+def test_predict_constructs_no_simulator(estimator):
     """Predict-only imports neither the simulators' physics nor the RL stack."""
     code = (
-        "import sys; from retread.planning.predict import predict; predict('pick_place', 'kinematic'); "
+        f"import sys; from retread.planning.predict import predict; predict('pick_place', 'kinematic', estimator={estimator!r}); "
         "bad = [m for m in ('mujoco', 'robosuite', 'torch', 'stable_baselines3') if m in sys.modules]; "
         "assert not bad, bad"
     )

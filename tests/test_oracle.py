@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from retread.composability.distance import PoseIndex, pose_distance, rho
-from retread.composability.oracle import ESTIMATORS, CompetenceModel, Oracle
+from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS, CompetenceModel, Oracle, PairPrediction, ValueModel
 from retread.composability.sets import OptionRecord
 from retread.errors import RetreadError
 from retread.skills.features import FeatureLayout
@@ -344,23 +344,89 @@ def test_competence_metric_counts_a_dimension_that_matters_both_ways():
     assert weights[-1] == 1.0 and np.all(weights[:3] < 0.3)
 
 
-def test_pair_competence_is_p_up_times_mean_true_success():
+@pytest.mark.parametrize("estimator", PER_START_ESTIMATORS)
+def test_pair_competence_is_p_up_times_mean_true_success(estimator):
     rng = np.random.default_rng(14)
     down = competence_record(rng, 8000, lambda x: sigmoid(2 * x))
     n = 3000
     ends = x_states(np.clip(rng.normal(0.3, 0.8, n), -2.5, 2.5))
     up_success = rng.random(n) < 0.7
     up = make_record("up", origin=x_states(rng.uniform(-1, 1, n)), result=ends, result_success=up_success)
-    pred = Oracle(embed, estimator="competence").pair(up, down)
+    pred = Oracle(embed, estimator=estimator).pair(up, down)
     p_up = up_success.mean()
     truth = p_up * sigmoid(2 * ends[up_success, -1]).mean()
-    assert pred.used == "competence"
+    assert pred.used == estimator
     assert pred.samples == int(up_success.sum())
     assert set(pred.estimates) == set(ESTIMATORS)
     assert pred.predicted_success == pytest.approx(truth, abs=0.05)
-    est = pred.estimates["competence"]
+    est = pred.estimates[estimator]
     assert est.overlap == pytest.approx(min(1.0, est.predicted_success / p_up / down.own_success()))
     assert 0.0 <= pred.overlap <= 1.0
+
+
+# --- the value model ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("logit", [lambda x: 2 * x - 0.5, lambda x: 3 - 2 * x**2], ids=["sigmoid", "band"])
+def test_value_recovers_a_known_success_probability(logit):
+    """Success drawn with P = sigmoid(logit(x)), x the start's last column, beside three nuisance dimensions: the
+    value model fitted on those episodes recovers P, a threshold (sigmoid) and an offset either side (band) alike."""
+    rng = np.random.default_rng(24)
+    n = 4000
+    starts = features(n, pos=rng.uniform(-3, 3, (n, 3)), x=rng.uniform(-3, 3, n))
+    success = rng.random(n) < sigmoid(logit(starts[:, -1]))
+    record = make_record("down", origin=starts, result=starts, result_success=success, ep_starts=starts, ep_success=success)
+    grid = np.linspace(-2.5, 2.5, 51)
+    queries = embed(view(features(len(grid), pos=rng.uniform(-3, 3, (len(grid), 3)), x=grid)))
+    got = Oracle(embed).value(record).predict(queries)
+    error = np.abs(got - sigmoid(logit(grid)))
+    assert np.mean(error) < 0.03 and np.max(error) < 0.1, error
+
+
+def test_value_of_an_option_that_always_succeeds_is_one():
+    rng = np.random.default_rng(25)
+    record = competence_record(rng, 200, lambda x: np.ones_like(x))
+    model = Oracle(embed).value(record)
+    queries = embed(view(x_states(np.array([0.0, 50.0]))))
+    assert np.all(model.predict(queries) == 1.0) and np.all(model.predict_resampled(queries, 5, rng) == 1.0)
+
+
+def test_value_model_is_cached_on_disk(tmp_path, monkeypatch):
+    """The fits (the full one and every resampled one) are kept under RETREAD_CACHE_DIR by a hash of the episodes:
+    a second process refits nothing and predicts the same; a broken cache file is fitted again."""
+    import sklearn.linear_model
+
+    monkeypatch.setenv("RETREAD_CACHE_DIR", str(tmp_path))
+    rng = np.random.default_rng(26)
+    record = competence_record(rng, 1000, lambda x: sigmoid(2 * x))
+    queries = embed(view(x_states(np.linspace(-2, 2, 9))))
+    first = ValueModel(embed(record.episodes.view()), record.episodes.extras["success"])
+    predicted, resampled = first.predict(queries), first.predict_resampled(queries, 20, np.random.default_rng(0))
+    files = sorted(tmp_path.glob("value*/*.npy"))
+    assert [f.parent.name for f in files] == ["value", "value-draws"]  # the full fit, the 20 resampled ones
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("refitted although cached")
+
+    with monkeypatch.context() as patched:
+        patched.setattr(sklearn.linear_model.LogisticRegression, "fit", refuse)
+        again = ValueModel(embed(record.episodes.view()), record.episodes.extras["success"])
+        assert np.array_equal(again.predict(queries), predicted)
+        assert np.array_equal(again.predict_resampled(queries, 20, np.random.default_rng(0)), resampled)
+    files[0].write_bytes(b"broken")
+    assert np.array_equal(ValueModel(embed(record.episodes.view()), record.episodes.extras["success"]).predict(queries),
+                          predicted)
+
+
+@pytest.mark.parametrize("estimator", ESTIMATORS)
+def test_every_estimator_predicts_a_pair_and_a_sequence(chain, estimator):
+    oracle = Oracle(embed, estimator=estimator, bootstrap=50)
+    pair = oracle.pair(chain[0], chain[1])
+    assert isinstance(pair, PairPrediction) and pair.used == estimator and set(pair.estimates) == set(ESTIMATORS)
+    assert 0.0 <= pair.predicted_success <= 1.0
+    sequence = oracle.sequence(chain)
+    assert 0.0 <= sequence.low <= sequence.success <= sequence.high <= 1.0
+    assert all(p.used == estimator for p in sequence.pairs)
 
 
 # --- connected is not composable ----------------------------------------------------------------
@@ -508,9 +574,10 @@ def chain():
     return chain_records()
 
 
-def test_sequence_interval_contains_analytic_product(chain):
+@pytest.mark.parametrize("estimator", PER_START_ESTIMATORS)
+def test_sequence_interval_contains_analytic_product(chain, estimator):
     after_b, truth = analytic_chain()
-    pred = Oracle(embed, bootstrap=400).sequence(chain)
+    pred = Oracle(embed, bootstrap=400, estimator=estimator).sequence(chain)
     assert pred.options == ("A", "B", "C")
     assert pred.low <= pred.success <= pred.high
     assert pred.low <= truth <= pred.high, (pred.low, truth, pred.high)
@@ -523,8 +590,9 @@ def test_sequence_interval_contains_analytic_product(chain):
     assert d["interval"] == [pred.low, pred.high] and d["predicted_success"] == pred.success
 
 
-def test_sequence_interval_includes_the_competence_models_error():
-    """With 300 episodes per option the competence models are noisy. Over six draws of the data the point prediction
+@pytest.mark.parametrize("estimator", PER_START_ESTIMATORS)
+def test_sequence_interval_includes_the_success_models_error(estimator):
+    """With 300 episodes per option the success models are noisy. Over six draws of the data the point prediction
     spreads wider than an interval over the pushed samples alone; one that also resamples the models' episodes is
     wider than that spread and contains the analytic truth every time."""
     _, truth = analytic_chain()
@@ -533,7 +601,7 @@ def test_sequence_interval_includes_the_competence_models_error():
         records = chain_records(seed=seed, n=1000)
         records[1:] = [replace(r, episodes=r.episodes.subset(np.arange(len(r.episodes.features)) < 300)) for r in records[1:]]
         for draws, width in widths.items():
-            pred = Oracle(embed, bootstrap=400, model_draws=draws).sequence(records)
+            pred = Oracle(embed, bootstrap=400, model_draws=draws, estimator=estimator).sequence(records)
             width.append(pred.high - pred.low)
             assert draws == 0 or pred.low <= truth <= pred.high, (seed, pred.low, truth, pred.high)
         points.append(pred.success)

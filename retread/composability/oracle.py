@@ -4,20 +4,22 @@ Nothing is executed. For an adjacent pair (o_i, o_j) each estimator measures
 how much of o_i's result set R_i lies where o_j can start, and turns it into a
 predicted pair success ``P(o_i succeeds) * P(o_j succeeds | starts in R_i)``:
 
+- ``competence`` P(o_j succeeds | start) learned from o_j's own episodes (k-NN), averaged over R_i
+- ``value``      the same from a learned success probability of o_j's own episodes (:class:`ValueModel`)
 - ``coverage``   paper pose distance: fraction of R_i inside the k-NN support of O_j
 - ``classifier`` k-NN two-sample density ratio: overlap coefficient E_R[min(1, p_O/p_R)]
-- ``competence`` P(o_j succeeds | start) learned from o_j's own episodes, averaged over R_i
 - ``connected``  fraction of R_i satisfying INIT_j: what "connected" alone would promise
 
 The three overlap scores (coverage, classifier, connected) treat o_j as failing
-outside its origin set and succeeding inside it at its own rate; competence
-needs no such assumption. A sequence is predicted by pushing R_1 forward
+outside its origin set and succeeding inside it at its own rate; competence and
+value need no such assumption. A sequence is predicted by pushing R_1 forward
 through the chain with each option's recorded start -> end pairs
-(nearest neighbour), multiplying competences. Its 95 % interval resamples the
-samples and the models: each bootstrap draw also refits every competence on its
+(nearest neighbour), multiplying per-start success probabilities (value's under
+``value``, else competence's). Its 95 % interval resamples the
+samples and the models: each bootstrap draw also refits every success model on its
 option's episodes resampled with replacement, and where a pushed sample lies
-outside the downstream's recorded starts (:meth:`SuccessModel.covers`) the draw
-cannot tell the nearest recorded cluster from the option's average, so it takes
+outside the downstream's recorded starts (:meth:`RecordedStarts.covers`) the draw
+cannot tell the model's extrapolation from the option's average, so it takes
 a random mix of the two.
 """
 
@@ -31,7 +33,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.special import expit
 from sklearn.linear_model import LogisticRegression
+from sklearn.model_selection import StratifiedKFold, cross_val_score
 
 from retread.composability.distance import PoseIndex
 from retread.composability.sets import OptionRecord
@@ -48,7 +52,8 @@ def absolute_ee_pose(option: str, features: FeatureView):
     """The paper's choice: the absolute end-effector pose."""
     return features[EE_POS], features[EE_QUAT]
 
-ESTIMATORS = ("competence", "coverage", "classifier", "connected")
+ESTIMATORS = ("competence", "value", "coverage", "classifier", "connected")
+PER_START_ESTIMATORS = ("competence", "value")  # with a model of P(success | start), which a sequence multiplies
 VERDICTS = ("composable", "not composable", "unknown")
 
 
@@ -127,23 +132,34 @@ def cache_dir() -> Path:
     return Path(os.environ.get("RETREAD_CACHE_DIR") or Path.home() / ".cache" / "retread")
 
 
-def relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.ndarray:
-    """:func:`fit_relevance_weights`, kept on disk by a hash of its inputs: the fit is most of a prediction's time
-    (a second or more per option), and the zoo's episodes rarely change."""
-    key = hashlib.sha256(np.ascontiguousarray(standardised, dtype=np.float64).tobytes()
-                         + np.ascontiguousarray(success, dtype=np.float64).tobytes()).hexdigest()
-    file = cache_dir() / "relevance" / f"{key}.npy"
+def _cached(kind: str, inputs: Sequence[np.ndarray], fit: Callable[[], np.ndarray]) -> np.ndarray:
+    """``fit()``, kept on disk under :func:`cache_dir` / ``kind`` by a hash of ``inputs``: the fits are most of a
+    prediction's time (a second or more per option), and the zoo's episodes rarely change."""
+    digest = hashlib.sha256()
+    for array in inputs:
+        digest.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+    file = cache_dir() / kind / f"{digest.hexdigest()}.npy"
     try:
         return np.load(file)
     except (OSError, ValueError):  # not cached yet, or a broken cache file: fit again
-        weights = fit_relevance_weights(standardised, success)
+        fitted = fit()
     try:
         with atomic_path(file) as tmp:
             with open(tmp, "wb") as f:
-                np.save(f, weights)
+                np.save(f, fitted)
     except OSError:  # a read-only home still predicts, only slower
         pass
-    return weights
+    return fitted
+
+
+def _quadratic(standardised: np.ndarray) -> np.ndarray:
+    """The standardised starts z and their squares: a logistic fit on them draws a boundary either side of a target."""
+    return np.hstack([standardised, standardised**2])
+
+
+def relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.ndarray:
+    """:func:`fit_relevance_weights`, cached (:func:`_cached`)."""
+    return _cached("relevance", (standardised, success), lambda: fit_relevance_weights(standardised, success))
 
 
 def fit_relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.ndarray:
@@ -159,7 +175,7 @@ def fit_relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.n
     """
     if len(np.unique(success)) < 2:
         return np.ones(standardised.shape[1])
-    fit = LogisticRegression(C=1.0, max_iter=2000).fit(np.hstack([standardised, standardised**2]), success)
+    fit = LogisticRegression(C=1.0, max_iter=2000).fit(_quadratic(standardised), success)
     coef = np.abs(fit.coef_[0]).reshape(2, -1).sum(axis=0)
     return coef / coef.max() if coef.max() > 0 else np.ones_like(coef)
 
@@ -167,7 +183,47 @@ def fit_relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.n
 COMPETENCE_METRICS = ("relevance", "standardised")
 
 
-class SuccessModel:
+class RecordedStarts:
+    """An option's recorded (embedded start, success) pairs, standardised, and how far those starts reach: what
+    every per-start success model (:class:`SuccessModel`, :class:`ValueModel`) is fitted on and judged by."""
+
+    def __init__(self, starts: np.ndarray, success: np.ndarray):
+        self.standardise = _Standardiser(starts)
+        self.success = np.asarray(success).astype(float)
+        self.standardised = self.standardise(starts)
+        # the recorded starts' reach: 99 % of them have another start this close (unweighted standardised space)
+        self.start_tree = cKDTree(self.standardised)
+        gaps = self.start_tree.query(self.standardised, k=2)[0][:, 1] if len(self.standardised) > 1 else np.zeros(1)
+        self.support_radius = float(np.quantile(gaps, 0.99))
+
+    def predict(self, embedded: np.ndarray) -> np.ndarray:
+        """P(success | start) at each embedded start, shape (N,)."""
+        raise NotImplementedError
+
+    def _resampled(self, embedded: np.ndarray, draws: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Per draw, how many times each episode counts (draws, episodes) and that draw's :meth:`predict` (draws, N)."""
+        raise NotImplementedError
+
+    def predict_resampled(self, embedded: np.ndarray, draws: int, rng: np.random.Generator) -> np.ndarray:
+        """(draws, N): :meth:`predict` of ``draws`` models fitted on the episodes resampled with replacement.
+
+        A Poisson bootstrap: in each draw episode i counts c_i ~ Poisson(1) times. Outside the recorded starts
+        (:meth:`covers`) a draw predicts a random mix of its model's prediction and its episodes' overall success:
+        nothing there says whether the model's extrapolation or the average applies.
+        """
+        counts, local = self._resampled(embedded, draws, rng)
+        average = counts @ self.success / np.maximum(counts.sum(axis=1), 1)
+        mix = rng.random((draws, 1))
+        return np.where(self.covers(embedded), local, mix * local + (1 - mix) * average[:, None])
+
+    def covers(self, embedded: np.ndarray, factor: float = 2.0) -> np.ndarray:
+        """Whether each start lies among the recorded ones: within ``factor`` times :attr:`support_radius` of one.
+        Outside, :meth:`predict` only extrapolates from the recorded starts."""
+        distance = self.start_tree.query(self.standardise(embedded), k=1)[0]
+        return distance <= factor * self.support_radius
+
+
+class SuccessModel(RecordedStarts):
     """k-NN estimate of P(success | start) from (embedded start, success) pairs.
 
     ``metric="relevance"`` (default) weights the standardised embedding dimensions by
@@ -177,17 +233,11 @@ class SuccessModel:
 
     def __init__(self, starts: np.ndarray, success: np.ndarray, k: int = 15, metric: str = "relevance"):
         choose("competence metric", metric, COMPETENCE_METRICS)
-        self.standardise = _Standardiser(starts)
-        self.success = np.asarray(success).astype(float)
-        standardised = self.standardise(starts)
-        self.weights = (relevance_weights(standardised, self.success) if metric == "relevance"
-                        else np.ones(standardised.shape[1]))
-        self.tree = cKDTree(standardised * self.weights)
+        super().__init__(starts, success)
+        self.weights = (relevance_weights(self.standardised, self.success) if metric == "relevance"
+                        else np.ones(self.standardised.shape[1]))
+        self.tree = cKDTree(self.standardised * self.weights)
         self.k = min(k, len(self.success))
-        # the recorded starts' reach: 99 % of them have another start this close (unweighted standardised space)
-        self.start_tree = cKDTree(standardised)
-        gaps = self.start_tree.query(standardised, k=2)[0][:, 1] if len(standardised) > 1 else np.zeros(1)
-        self.support_radius = float(np.quantile(gaps, 0.99))
 
     def predict(self, embedded: np.ndarray) -> np.ndarray:
         return self.success[self._neighbours(embedded, self.k)].mean(axis=1)
@@ -196,30 +246,84 @@ class SuccessModel:
         _, idx = self.tree.query(self.standardise(embedded) * self.weights, k=k)
         return idx.reshape(len(embedded), -1)
 
-    def predict_resampled(self, embedded: np.ndarray, draws: int, rng: np.random.Generator) -> np.ndarray:
-        """(draws, N): :meth:`predict` of ``draws`` models fitted on the episodes resampled with replacement.
-
-        A Poisson bootstrap: in each draw episode i counts c_i ~ Poisson(1) times, so the draw's k nearest are
-        the nearest recorded starts taken with those multiplicities, found among the full model's
-        ``RESAMPLE_NEIGHBOURS * k`` nearest with one tree query for every draw. Outside the recorded starts
-        (:meth:`covers`) a draw predicts a random mix of that and its episodes' overall success: nothing there
-        says whether the nearest cluster or the average applies. The relevance weights stay the full fit's
-        (cached on disk; refitting them costs a second or more per option and draw).
-        """
+    def _resampled(self, embedded: np.ndarray, draws: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """A draw's k nearest are the nearest recorded starts taken with the draw's multiplicities, found among the
+        full model's ``RESAMPLE_NEIGHBOURS * k`` nearest with one tree query for every draw. The relevance weights
+        stay the full fit's (refitting them costs a second or more per option and draw)."""
         counts = rng.poisson(1.0, size=(draws, len(self.success)))
-        average = counts @ self.success / np.maximum(counts.sum(axis=1), 1)
         wide = self._neighbours(embedded, min(len(self.success), RESAMPLE_NEIGHBOURS * self.k))
         near = counts[:, wide]  # (draws, N, wide)
         taken = np.clip(self.k - (np.cumsum(near, axis=2) - near), 0, near)
-        local = (taken * self.success[wide]).sum(axis=2) / np.maximum(taken.sum(axis=2), 1)
-        mix = rng.random((draws, 1))
-        return np.where(self.covers(embedded), local, mix * local + (1 - mix) * average[:, None])
+        return counts, (taken * self.success[wide]).sum(axis=2) / np.maximum(taken.sum(axis=2), 1)
 
-    def covers(self, embedded: np.ndarray, factor: float = 2.0) -> np.ndarray:
-        """Whether each start lies among the recorded ones: within ``factor`` times :attr:`support_radius` of one.
-        Outside, :meth:`predict` only extrapolates from whichever recorded cluster is nearest."""
-        distance = self.start_tree.query(self.standardise(embedded), k=1)[0]
-        return distance <= factor * self.support_radius
+
+def _logit(C: float) -> LogisticRegression:
+    return LogisticRegression(C=C, solver="newton-cholesky", max_iter=100)
+
+
+VALUE_DRAWS_SEED = 0  # the value model's resampled fits are cached with the model, so not drawn from the bootstrap's seed
+VALUE_CS = (0.01, 0.1, 1.0, 10.0, 100.0, 1000.0)  # the inverse regularisation strengths cross-validation chooses from
+VALUE_FOLDS = 5
+
+
+class ValueModel(RecordedStarts):
+    """A learned success probability: a logistic fit of an option's own episodes' success on :func:`_quadratic` of
+    their embedded starts (the value-based estimator; STAP multiplies learned Q-values along a plan the same way).
+
+    Fitted on features, not on the policy's SAC critic: the episodes record features only, from which the observation
+    cannot be rebuilt (the kinematic target yaw's sign is lost, Kinova3's joint angles are not there), the chain's
+    pushed samples are features too, and the critic values a shaped return, not success. Where :class:`SuccessModel`
+    averages the nearest recorded starts, this is one smooth surface across sparse regions. Beyond the recorded range
+    of each dimension it stays flat (the start is clipped to it): extrapolated, the quadratic went to 0 or 1 where the
+    option's probes showed neither (fitted on Kinova3 carry's own-origin episodes, Brier 0.93 on its probes, 0.07
+    clipped). Its regularisation is chosen by cross-validated log-loss (:data:`VALUE_CS`): a fixed one biased a
+    steep success curve fitted on a few hundred episodes.
+    """
+
+    def __init__(self, starts: np.ndarray, success: np.ndarray):
+        super().__init__(starts, success)
+        self.low, self.high = self.standardised.min(axis=0), self.standardised.max(axis=0)
+        self.constant = len(np.unique(self.success)) < 2  # every episode ended the same way: nothing to fit
+        if not self.constant:
+            fitted = _cached("value", (self.standardised, self.success, VALUE_CS), self._fit_full)
+            self.C, self.parameters = fitted[0], fitted[1:]
+
+    def predict(self, embedded: np.ndarray) -> np.ndarray:
+        if self.constant:
+            return np.full(len(embedded), self.success[0])
+        return self._probability(self.parameters[None], embedded)[0]
+
+    def _probability(self, parameters: np.ndarray, embedded: np.ndarray) -> np.ndarray:
+        """(fits, N) from (fits, 1 + 2 dims) parameters."""
+        inside = np.clip(self.standardise(embedded), self.low, self.high)
+        return expit(parameters[:, :1] + parameters[:, 1:] @ _quadratic(inside).T)
+
+    def _resampled(self, embedded: np.ndarray, draws: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        counts = np.random.default_rng(VALUE_DRAWS_SEED).poisson(1.0, size=(draws, len(self.success)))
+        if self.constant:
+            return counts, np.full((draws, len(embedded)), self.success[0])
+        refits = _cached("value-draws", (self.standardised, self.success, [self.C], counts),
+                         lambda: np.array([self._fit(self.C, weights) for weights in counts]))
+        return counts, self._probability(refits, embedded)
+
+    def _fit_full(self) -> np.ndarray:
+        """(C, intercept, coefficients on z, on z^2): C by :data:`VALUE_FOLDS`-fold cross-validated log-loss, or
+        scikit-learn's default 1 when the rarer outcome has fewer episodes than folds."""
+        success = self.success.astype(int)
+        if np.bincount(success).min() < VALUE_FOLDS:
+            return np.concatenate([[1.0], self._fit(1.0)])
+        folds = StratifiedKFold(VALUE_FOLDS, shuffle=True, random_state=0)  # the episodes are stored by source
+        scores = [cross_val_score(_logit(C), _quadratic(self.standardised), success, cv=folds, scoring="neg_log_loss").mean()
+                  for C in VALUE_CS]
+        chosen = VALUE_CS[int(np.argmax(scores))]
+        return np.concatenate([[chosen], self._fit(chosen)])
+
+    def _fit(self, C: float, weights: np.ndarray | None = None) -> np.ndarray:
+        """(intercept, coefficients on z, on z^2) of the logistic fit with episode ``weights``. Newton's method:
+        exact in a few steps, where L-BFGS stops early and a refit's difference from the full fit would be partly
+        its stopping point."""
+        fit = _logit(C).fit(_quadratic(self.standardised), self.success, sample_weight=weights)
+        return np.concatenate([fit.intercept_, fit.coef_[0]])
 
 
 class CompetenceModel(SuccessModel):
@@ -291,18 +395,31 @@ class Oracle:
         self.bootstrap = bootstrap
         self.model_draws = model_draws
         self.seed = seed
-        self._competence: list[tuple[OptionRecord, CompetenceModel]] = []
+        self._fitted: list[tuple[OptionRecord, type, RecordedStarts]] = []
 
     def competence(self, record: OptionRecord) -> CompetenceModel:
         """The record's competence model, fitted once per record this oracle sees."""
-        for known, model in self._competence:
-            if known is record:
+        return self._model(record, CompetenceModel, lambda: CompetenceModel(record, self.embed, metric=self.competence_metric))
+
+    def value(self, record: OptionRecord) -> ValueModel:
+        """The record's value model, fitted once per record this oracle sees."""
+        episodes = record.episodes
+        return self._model(record, ValueModel, lambda: ValueModel(self.embed(episodes.view()), episodes.extras["success"]))
+
+    def success_model(self, record: OptionRecord) -> RecordedStarts:
+        """What a sequence multiplies along the chain: the value model under the ``value`` estimator, else the
+        competence model (the overlap estimators have no per-start model of their own: :data:`PER_START_ESTIMATORS`)."""
+        return self.value(record) if self.estimator == "value" else self.competence(record)
+
+    def _model(self, record: OptionRecord, kind: type, fit: Callable[[], RecordedStarts]) -> RecordedStarts:
+        for known, known_kind, model in self._fitted:
+            if known is record and known_kind is kind:
                 return model
-        model = CompetenceModel(record, self.embed, metric=self.competence_metric)
-        self._competence.append((record, model))
+        model = fit()
+        self._fitted.append((record, kind, model))
         return model
 
-    # --- the four estimators -------------------------------------------------------
+    # --- the overlap estimators ------------------------------------------------------
     def coverage(self, ends: FeatureView, origin: FeatureView, downstream: str = "") -> float:
         """Fraction of ends within the own k-NN radius of one of their k nearest origin samples.
 
@@ -341,10 +458,11 @@ class Oracle:
         estimates = {}
         if len(ends) >= 2:
             view, origin = ends.view(), downstream.origin.view()
-            model, embedded = self.competence(downstream), self.embed(view)
-            comp = float(np.mean(model.predict(embedded)))
-            covered = float(np.mean(model.covers(embedded)))
-            estimates["competence"] = Estimate("competence", min(1.0, comp / max(s_down, 1e-9)), p_up * comp)
+            embedded, competence = self.embed(view), self.competence(downstream)
+            covered = float(np.mean(competence.covers(embedded)))
+            for name, model in (("competence", competence), ("value", self.value(downstream))):
+                p_down = float(np.mean(model.predict(embedded)))
+                estimates[name] = Estimate(name, min(1.0, p_down / max(s_down, 1e-9)), p_up * p_down)
             for name, overlap in (
                 ("coverage", self.coverage(view, origin, downstream.name)),
                 ("classifier", self.classifier(view, origin)),
@@ -367,8 +485,8 @@ class Oracle:
         return prefix, weights
 
     def _push(self, records: Sequence[OptionRecord], model_draws: int, resample: np.random.Generator | None):
-        """:meth:`chain`, and the weights again under ``model_draws`` resampled competence models
-        (:meth:`SuccessModel.predict_resampled`), shape (model_draws, ends)."""
+        """:meth:`chain`, and the weights again under ``model_draws`` resampled success models
+        (:meth:`RecordedStarts.predict_resampled`), shape (model_draws, ends)."""
         first = records[0]
         ends = first.successful_ends().features
         weights = np.ones(len(ends))
@@ -379,20 +497,20 @@ class Oracle:
             if len(ends) == 0:
                 prefix.append(0.0)
                 continue
-            model = self.competence(record)
+            model, competence = self.success_model(record), self.competence(record)
             embedded = self.embed(first.layout.view(ends))
             weights = weights * model.predict(embedded)
             if model_draws:
                 drawn = drawn * model.predict_resampled(embedded, model_draws, resample)
             prefix.append(first.own_success() * float(weights.mean()))
-            if position < len(records) - 1 and model.success_tree is not None:
-                ends = model.forward(embedded, draws)
+            if position < len(records) - 1 and competence.success_tree is not None:
+                ends = competence.forward(embedded, draws)
         return prefix, weights, drawn
 
     def sequence(self, records: Sequence[OptionRecord]) -> SequencePrediction:
         """Predicted success of running ``records`` in order from the first one's origin set; the interval's draw b
         resamples the first option's outcomes, the pushed samples and (model draw b mod ``model_draws``) the
-        competence models' episodes."""
+        episodes of the success models (:meth:`success_model`)."""
         rng = np.random.default_rng(self.seed)
         prefix, weights, drawn = self._push(records, self.model_draws, rng)
         first_outcomes = records[0].result.extras["success"].astype(float)

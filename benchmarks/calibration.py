@@ -1,11 +1,12 @@
-"""Calibration of the oracle on held-out chain runs: every sequence of the protocol, predicted vs measured, and each
-downstream option's per-start competence (AUROC, Brier) where the real upstream hands over.
+"""Calibration of the oracle's estimators on held-out chain runs: every sequence of the protocol, predicted vs measured,
+and each downstream option's predicted success where the real upstream hands over (per start: AUROC, Brier).
 
     .venv/bin/python benchmarks/calibration.py --domain kinematic --episodes 200
     .venv/bin/python benchmarks/calibration.py --domain kinova3 --episodes 200
 
 Runs the plan's chain from each start position ``--episodes`` times per variant on seeds the oracle never saw
-(:mod:`retread.planning.calibration`), prints one line per sequence and pair, and writes everything with the command
+(:mod:`retread.planning.calibration`), prints one line per sequence and pair with every estimator's prediction, and
+writes everything with the command
 to ``docs/figures/calibration-<domain>.json`` (``--json PATH`` for another file).
 """
 
@@ -37,10 +38,12 @@ def main() -> None:
     result = calibrate(args.task, args.domain, args.variants.split(","), args.episodes, args.seed)
     result["seconds"] = time.perf_counter() - start
     result["command"] = shlex.join(["python", "benchmarks/calibration.py", *sys.argv[1:]])
-    s = result["summary"]
-    print(f"{s['within_bound']}/{s['sequences']} sequences within {s['bound']:.0%} (largest error {s['max_error']:.1%}, "
-          f"mean {s['mean_error']:.1%}); the predicted interval contains the measured rate on {s['interval_contains']}/"
-          f"{s['sequences']} and overlaps its interval on {s['intervals_overlap']}; {result['seconds']:.0f} s")
+    for estimator, s in result["summary"].items():
+        intervals = (f"; the predicted interval contains the measured rate on {s['interval_contains']}/{s['sequences']} "
+                     f"and overlaps its interval on {s['intervals_overlap']}" if s["interval_contains"] is not None else "")
+        print(f"{estimator:<10} {s['within_bound']}/{s['sequences']} sequences within {s['bound']:.0%} "
+              f"(largest error {s['max_error']:.1%}, mean {s['mean_error']:.1%}){intervals}")
+    print(f"{result['seconds']:.0f} s")
     path = args.json or Path("docs/figures") / f"calibration-{result['domain']}.json"
     write_bytes_atomic(path, (json.dumps(result, indent=2) + "\n").encode())
     print(f"wrote {path}")

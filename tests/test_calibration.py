@@ -1,5 +1,6 @@
 """Issue 17's acceptance on the kinematic domain: the oracle's a-priori sequence predictions against chain runs on
-held-out seeds (:mod:`retread.planning.calibration`), for the protocol's 10 sequences x {independent, auto}.
+held-out seeds (:mod:`retread.planning.calibration`), for the protocol's 10 sequences x {independent, auto}, by
+both estimators with a per-start model (competence, value).
 
 60 chain runs per variant and start position keep this around two minutes; at that size the measured rate's own
 95 % interval is about +-12 points, so the bar is on the error and on the two intervals overlapping. The
@@ -11,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS
 from retread.planning.calibration import calibrate
 
 
@@ -19,17 +21,29 @@ def calibration():
     return calibrate("pick_place", "kinematic", episodes=60, log=lambda line: None)
 
 
-def test_sequence_predictions_hold_on_held_out_chain_runs(calibration):
-    s = calibration["summary"]
+@pytest.mark.parametrize("estimator", PER_START_ESTIMATORS)
+def test_sequence_predictions_hold_on_held_out_chain_runs(calibration, estimator):
+    s = calibration["summary"][estimator]
     assert s["sequences"] == 20
     assert s["intervals_overlap"] >= 18, calibration["sequences"]
     assert s["within_bound"] >= 14 and s["max_error"] <= 0.12, s
 
 
-def test_competence_ranks_the_real_upstreams_ends(calibration):
+def test_overlap_estimators_are_reported_without_intervals(calibration):
+    """coverage, classifier, connected chain as a product of their pair predictions; they have no interval, and
+    coverage, which judges the connected-but-not-composable pairs by the origin sets, misses by far."""
+    for name in set(ESTIMATORS) - set(PER_START_ESTIMATORS):
+        assert calibration["summary"][name]["interval_contains"] is None
+        assert all(row["predictions"][name]["interval"] is None for row in calibration["sequences"])
+    assert calibration["summary"]["coverage"]["max_error"] > 0.5
+
+
+@pytest.mark.parametrize("estimator", PER_START_ESTIMATORS)
+def test_per_start_models_rank_the_real_upstreams_ends(calibration, estimator):
     """Place from the independent carry's real ends is ranked as issue 17 asks (AUROC >= 0.8; from the repaired
     carry's, which place nearly always completes, there is little to rank: 0.71 at 200 runs), and every downstream's
     per-start Brier score is well below a coin's 0.25."""
-    place = [row for row in calibration["competence"] if row["pair"] == "carry-place" and row["variant"] == "independent"]
-    assert place and all(row["auroc"] >= 0.8 for row in place), place
-    assert all(row["brier"] < 0.2 for row in calibration["competence"]), calibration["competence"]
+    place = [row["estimators"][estimator] for row in calibration["pairs"]
+             if row["pair"] == "carry-place" and row["variant"] == "independent"]
+    assert place and all(scores["auroc"] >= 0.8 for scores in place), place
+    assert all(row["estimators"][estimator]["brier"] < 0.2 for row in calibration["pairs"]), calibration["pairs"]

@@ -1,17 +1,20 @@
-"""Is the oracle calibrated? Its a-priori predictions against chain runs it never saw.
+"""Is the oracle calibrated? Its a-priori predictions against chain runs it never saw, for every estimator.
 
 For every variant (``independent``, ``auto``: the zoo entries :func:`~retread.planning.evaluation.variant_mapping`
 picks) the chain of the plan is run from each start position (its first option's origin, as the evaluation
 protocol starts it), ``episodes`` times, on seeds from ``seed`` on that the oracle's sets never used. From those
 runs:
 
-- **sequences**: every contiguous sub-sequence of 2+ options (the paper's protocol), the oracle's predicted
-  success with its 95 % interval (:meth:`~retread.composability.oracle.Oracle.sequence`) against the measured rate
-  with its 95 % Wilson interval;
-- **competence**: per downstream option, its competence model's prediction at each start where the real upstream
-  (run from its own origin) handed over, against whether it then succeeded: per-start AUROC, Brier score, mean
-  predicted vs measured, and the share of those starts among the option's recorded ones
-  (:meth:`~retread.composability.oracle.SuccessModel.covers`).
+- **sequences**: every contiguous sub-sequence of 2+ options (the paper's protocol), against the measured rate with
+  its 95 % Wilson interval, each estimator's predicted success: for those with a per-start model
+  (:data:`~retread.composability.oracle.PER_START_ESTIMATORS`) the oracle's chain with its 95 % interval
+  (:meth:`~retread.composability.oracle.Oracle.sequence`); an overlap estimator has no model to push through the
+  chain, so its prediction is the product of its pairs' (first option's success times each pair's overlap times
+  the downstream's own success), without an interval;
+- **pairs**: per downstream option, where the real upstream (run from its own origin) handed over, whether it then
+  succeeded, against each estimator's pair prediction P(downstream succeeds | the upstream's recorded ends); for the
+  per-start estimators also their prediction at each handed-over start: per-start AUROC, Brier score, mean predicted,
+  and the share of those starts among the option's recorded ones (:meth:`~retread.composability.oracle.RecordedStarts.covers`).
 """
 
 from __future__ import annotations
@@ -22,6 +25,8 @@ import numpy as np
 from sklearn.metrics import roc_auc_score
 
 from retread.adaptation.library import Library
+from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS, Oracle, PairPrediction
+from retread.composability.sets import OptionRecord
 from retread.domains.base import OwnOrigin, StatePool
 from retread.domains.chain import measure_chain
 from retread.planning import htn
@@ -34,60 +39,86 @@ HELD_OUT_SEED = 7_000_000
 POSITION_SEED_STRIDE = 100_000  # the chain from start position i uses seeds seed + i * stride + episode
 
 
-def competence_scores(predicted: np.ndarray, success: np.ndarray) -> dict:
+def start_scores(predicted: np.ndarray, success: np.ndarray) -> dict:
     """Per-start quality of a success probability: AUROC (nan when every start had the same outcome) and Brier."""
     success = np.asarray(success, dtype=bool)
     auroc = float(roc_auc_score(success, predicted)) if 0 < success.mean() < 1 else float("nan")
-    return {"auroc": auroc, "brier": float(np.mean((predicted - success) ** 2)), "predicted": float(np.mean(predicted)),
-            "measured": rate_with_interval(success)}
+    return {"auroc": auroc, "brier": float(np.mean((predicted - success) ** 2)), "predicted": float(np.mean(predicted))}
+
+
+def predicted_sequence(oracle: Oracle, records: Sequence[OptionRecord], pairs: Sequence[PairPrediction],
+                       measured: dict) -> dict:
+    """The oracle's estimator's prediction for running ``records`` (whose adjacent pairs are ``pairs``) against the
+    ``measured`` rate (see the module doc)."""
+    if oracle.estimator in PER_START_ESTIMATORS:
+        prediction = oracle.sequence(records)
+        predicted, interval = prediction.success, [prediction.low, prediction.high]
+    else:
+        predicted = records[0].own_success() * float(np.prod(
+            [pair.estimates[oracle.estimator].overlap * down.own_success() for pair, down in zip(pairs, records[1:])]))
+        interval = None
+    if interval is None:
+        return {"predicted": predicted, "interval": None, "error": predicted - measured["rate"], "contains": None, "overlaps": None}
+    return {"predicted": predicted, "interval": interval, "error": predicted - measured["rate"],
+            "contains": interval[0] <= measured["rate"] <= interval[1],
+            "overlaps": interval[0] <= measured["high"] and measured["low"] <= interval[1]}
 
 
 def calibrate(task: str, domain: str, variants: Sequence[str] = ("independent", "auto"), episodes: int = 200,
               seed: int = HELD_OUT_SEED, log: Callable[[str], None] = print) -> dict:
-    """Sequence and per-start competence calibration of ``task``'s plan on ``domain`` (see the module doc)."""
+    """Sequence and per-pair calibration of every estimator on ``task``'s plan on ``domain`` (see the module doc)."""
     library = Library.of(domain)
     plan = [step.option for step in htn.plan(task, initial_facts(task))]
-    oracle = make_oracle(library)
-    sequences, competence = [], []
+    oracles = {name: make_oracle(library, estimator=name) for name in ESTIMATORS}
+    sequences, handovers = [], []
     for variant in variants:
         mapping = variant_mapping(library, plan, variant, log=log)
         records = [library.record(option, mapping.get(option)) for option in plan]
         policies = [(option, library.option(option, mapping.get(option)).policy) for option in plan]
+        pairs = [oracles["competence"].pair(up, down) for up, down in zip(records, records[1:])]  # every estimate
         for i in range(len(plan) - 1):
             start = OwnOrigin() if mapping.get(plan[i]) is None else StatePool(records[i].origin.states)
             outcomes = measure_chain(library.domain, policies[i:], episodes, seed + i * POSITION_SEED_STRIDE, start)
             ok = np.array([prefix_success([vars(s) for s in o.steps], len(plan) - i) for o in outcomes])  # (episodes, options from i)
             for length in range(2, len(plan) - i + 1):
-                prediction = oracle.sequence(records[i:i + length])
                 measured = rate_with_interval(ok[:, length - 1])
-                row = {"variant": variant, "sequence": sequence_label(plan[i:i + length]), "length": length,
-                       "predicted": prediction.success, "interval": [prediction.low, prediction.high],
-                       "measured": measured, "error": prediction.success - measured["rate"],
-                       "contains": prediction.low <= measured["rate"] <= prediction.high,
-                       "overlaps": prediction.low <= measured["high"] and measured["low"] <= prediction.high}
-                sequences.append(row)
-                log(f"{variant:<12} {row['sequence']:<30} predicted {row['predicted']:6.1%} "
-                    f"[{prediction.low:.1%}, {prediction.high:.1%}]  measured {measured['rate']:6.1%} "
-                    f"[{measured['low']:.1%}, {measured['high']:.1%}]")
+                predictions = {name: predicted_sequence(oracle, records[i:i + length], pairs[i:i + length - 1], measured)
+                               for name, oracle in oracles.items()}
+                sequences.append({"variant": variant, "sequence": sequence_label(plan[i:i + length]), "length": length,
+                                  "measured": measured, "predictions": predictions})
+                log(f"{variant:<12} {sequences[-1]['sequence']:<30} measured {measured['rate']:6.1%} "
+                    f"[{measured['low']:.1%}, {measured['high']:.1%}]  predicted " + ", ".join(
+                        f"{name} {p['predicted']:.1%}" + (f" [{p['interval'][0]:.1%}, {p['interval'][1]:.1%}]" if p["interval"] else "")
+                        for name, p in predictions.items()))
             handed = [o.steps[1] for o in outcomes if len(o.steps) > 1]  # the downstream started where the upstream ended
             if handed:
-                down = records[i + 1]
+                up, down = records[i], records[i + 1]
                 embedded = library.domain.oracle_embedding(down.origin.layout.view(np.array([s.start_features for s in handed])))
-                model = oracle.competence(down)
-                scores = competence_scores(model.predict(embedded), np.array([s.success for s in handed]))
-                competence.append({"variant": variant, "pair": f"{plan[i]}-{plan[i + 1]}", "starts": len(handed),
-                                   "covered": float(np.mean(model.covers(embedded))), **scores})
-                log(f"{variant:<12} {plan[i + 1]} from {plan[i]}'s real ends: AUROC {scores['auroc']:.2f}, "
-                    f"Brier {scores['brier']:.3f}, predicted {scores['predicted']:.1%} vs {scores['measured']['rate']:.1%}")
+                success = np.array([s.success for s in handed])
+                p_up = up.own_success()
+                estimators = {}
+                for name, oracle in oracles.items():
+                    estimators[name] = {"pair_predicted": pairs[i].estimates[name].predicted_success / p_up if p_up else 0.0}
+                    if name in PER_START_ESTIMATORS:
+                        estimators[name].update(start_scores(oracle.success_model(down).predict(embedded), success))
+                handovers.append({"variant": variant, "pair": f"{plan[i]}-{plan[i + 1]}", "starts": len(handed),
+                                  "covered": float(np.mean(oracles["competence"].competence(down).covers(embedded))),
+                                  "measured": rate_with_interval(success), "estimators": estimators})
+                log(f"{variant:<12} {plan[i + 1]} from {plan[i]}'s real ends: measured {success.mean():.1%}; " + "; ".join(
+                    f"{name} AUROC {scores['auroc']:.2f}, Brier {scores['brier']:.3f}, predicted {scores['predicted']:.1%}"
+                    for name, scores in estimators.items() if name in PER_START_ESTIMATORS))
     return {"domain": library.domain.name, "task": task, "plan": plan, "episodes": episodes, "seed": seed,
-            "sequences": sequences, "competence": competence, "summary": summary(sequences)}
+            "sequences": sequences, "pairs": handovers, "summary": {name: summary(sequences, name) for name in ESTIMATORS}}
 
 
-def summary(sequences: Sequence[dict], bound: float = 0.05) -> dict:
-    """How many sequences are predicted within ``bound`` of the measured rate, and how many predicted intervals
-    contain it (issue 17's acceptance) or overlap its Wilson interval, with the largest error."""
-    errors = np.abs([row["error"] for row in sequences])
+def summary(sequences: Sequence[dict], estimator: str, bound: float = 0.05) -> dict:
+    """How many sequences ``estimator`` predicts within ``bound`` of the measured rate, and how many of its predicted
+    intervals contain it (issue 17's acceptance) or overlap its Wilson interval (None without intervals), with the
+    largest error."""
+    predictions = [row["predictions"][estimator] for row in sequences]
+    errors = np.abs([p["error"] for p in predictions])
+    with_interval = all(p["interval"] is not None for p in predictions)
     return {"sequences": len(sequences), "bound": bound, "within_bound": int(np.sum(errors <= bound)),
-            "interval_contains": int(sum(row["contains"] for row in sequences)),
-            "intervals_overlap": int(sum(row["overlaps"] for row in sequences)),
+            "interval_contains": sum(p["contains"] for p in predictions) if with_interval else None,
+            "intervals_overlap": sum(p["overlaps"] for p in predictions) if with_interval else None,
             "max_error": float(errors.max()) if len(errors) else 0.0, "mean_error": float(errors.mean()) if len(errors) else 0.0}

@@ -486,13 +486,17 @@ class OriginAdapter(Adapter):
 
 
 class OriginFinetuneAdapter(Adapter):
-    """Origin-finetune (ours): warm-start the downstream policy, train from upstream ends mixed with its own origin."""
+    """Origin-finetune (ours): warm-start the downstream policy, train from upstream ends mixed with its own origin.
+
+    Converged means converged from the upstream's ends alone: judged on the mix, a downstream already sure of its
+    own origin passes with the pair still failing (door turn after grasp: 96 % on the mix at step 0, 82.5 % from
+    grasp's ends)."""
 
     name, retrains, warm_starts = "origin-finetune", "downstream", True
 
     def job(self, ctx):
         start = Mixture([(ctx.upstream_ends, 0.5), (OwnOrigin(), 0.5)])
-        return option_job(ctx.domain, ctx.downstream.name, start=start,
+        return option_job(ctx.domain, ctx.downstream.name, start=start, judged_from=ctx.upstream_ends,
                           warm_start=ctx.library.entry(ctx.downstream.name).path / "model.zip")
 
 

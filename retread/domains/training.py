@@ -22,16 +22,18 @@ def option_job(
     start: StartDistribution | None = None,
     task: OptionTask | None = None,
     warm_start: Path | None = None,
+    judged_from: StartDistribution | None = None,
 ) -> TrainingJob:
     """A training job whose episodes start from ``start`` (default: the option's own origin stager).
 
-    Convergence and the result set are measured from the same start distribution
-    the option is trained from; the probe env samples INIT broadly.
+    Convergence and the result set are measured from ``judged_from`` (default: the start distribution the
+    option is trained from); the probe env samples INIT broadly.
     """
     start = start or OwnOrigin()
+    starts = {"train": start, "eval": judged_from or start, "probe": BroadInit()}
 
     def make_env(purpose: str):
-        return domain.make_env(option, start=BroadInit() if purpose == "probe" else start, task=task)
+        return domain.make_env(option, start=starts[purpose], task=task)
 
     return TrainingJob(option, domain.name, domain.layout, make_env, warm_start)
 

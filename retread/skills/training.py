@@ -3,9 +3,9 @@
 The trainer is generic over Gymnasium envs that follow the OptionEnv info
 contract (``is_success`` and, at episode end, ``start_features``,
 ``start_state``, ``features``, ``end_state``, ``steps``). ``make_env(purpose)``
-builds the env for ``"train"``, ``"eval"`` (the option's own origin sampler,
-used for convergence and the result set) and ``"probe"`` (broad INIT, for the
-competence model).
+builds the env for ``"train"``, ``"eval"`` (where convergence is judged and
+the result set rolled out: the option's own origin, or the starts a repair must
+fix) and ``"probe"`` (broad INIT, for the competence model).
 
 Run directory::
 

@@ -243,7 +243,38 @@ def test_probe_is_broader_than_origin(sim):
     assert spread("grasp", "probe", "ee_pos") - spread("grasp", "probe", "handle_pos") > \
         spread("grasp", "origin", "ee_pos") - spread("grasp", "origin", "handle_pos")
     for option in ("turn", "pull"):
-        assert spread(option, "probe", "latch") > spread(option, "origin", "latch"), option
+        probe, origin = (view([stage(sim, option, rng, kind) for _ in range(8)]) for kind in ("probe", "origin"))
+        for field in ("latch", "gripper"):  # probes grip the lever for real: the fingers from first touch to squeezed
+            assert probe[field].std() > origin[field].std(), (option, field)
+
+
+def test_probe_grips_are_real_grasps_of_the_lever(sim):
+    """A probe's grasp closes the gripper on the lever from an open hand: it holds, and the grip it measures can be
+    put back at any latch angle."""
+    from retread.domains.kinova3.door_staging import grip_lever, stage_holding_lever
+
+    rng = np.random.default_rng(13)
+    grips = []
+    for _ in range(6):
+        sim.new_scene(rng)
+        grasp = grip_lever(sim, rng)
+        if grasp is not None:
+            assert grasp["grasped"] and not sim.violations()
+            assert stage_holding_lever(sim, 0.0, 0.8, grasp=grasp)
+            grips.append(view(sim.features())["gripper"])
+    assert len(grips) >= 4 and np.ptp(grips) > 0.02
+
+
+def test_probes_cover_where_the_upstream_really_ends():
+    """Turn's and pull's recorded starts reach grasp's and turn's real ends (else the oracle extrapolates)."""
+    from retread.adaptation.library import Library
+
+    library = Library.of(DOMAIN)
+    if not all(library.has(o) for o in ("grasp", "turn", "pull")):
+        pytest.skip("needs the shipped door grasp, turn and pull")
+    oracle = library.oracle()
+    for upstream, downstream in (("grasp", "turn"), ("turn", "pull")):
+        assert oracle.pair(library.record(upstream), library.record(downstream)).covered >= 0.9, (upstream, downstream)
 
 
 def test_term_implies_next_init_on_staged_batches(sim):

@@ -3,10 +3,12 @@
 Built from the cup scene's blocks (:mod:`.staging`): IK teleports, no driving.
 For a held lever, the door's joints are set first, then the hand is put where a
 real front grasp holds the lever -- the grip site's pose relative to the lever
-and the finger angles, measured once per simulator by closing the gripper on
-the lever (:func:`held_lever`) -- and one control step with the gripper closing
-lets the contacts settle. The lever's frame (:func:`~.door_options.lever_axes`)
-turns with the latch and the hinge, so one calibration serves every angle.
+and the finger angles, measured by closing the gripper on the lever: once per
+simulator for the origins (:func:`held_lever`), at every draw from a broadly
+drawn open hand for the probes (:func:`grip_lever`) -- and one control step
+with the gripper closing lets the contacts settle. The lever's frame
+(:func:`~.door_options.lever_axes`) turns with the latch and the hinge, so a
+grasp measured on the level lever serves every angle.
 """
 
 from __future__ import annotations
@@ -27,8 +29,10 @@ from retread.domains.kinova3.staging import (
     CALIBRATION_STEPS,
     HOLD_SETTLE_STEPS,
     calibrated_grasp,
+    close_on_object,
     redraw,
     rot_axis,
+    sample_squeeze,
     sample_tilt,
     stage_open_hand,
 )
@@ -64,39 +68,66 @@ def set_door(sim: Kinova3DoorSimulator, hinge: float, latch: float) -> None:
     sim.finish_staging()
 
 
+def lever_in_hand(sim: Kinova3DoorSimulator) -> dict:
+    """The finger angles, the closing command and the grip site's pose in the lever's frame: what
+    :func:`stage_holding_lever` puts back."""
+    point, frame = lever_frame(sim)
+    ee_pos, ee_mat = sim.ee_pose()
+    return {
+        "gripper_qpos": sim.d.qpos[sim.grip_qpos].copy(),
+        "command": float(np.mean(sim.gripper_model.current_action)),  # how far the closing command has ramped
+        "offset": frame.T @ (ee_pos - point),
+        "rotation": frame.T @ ee_mat,
+        "grasped": bool(sim.features()[LAYOUT_GRASPED]),
+    }
+
+
 def held_lever(sim: Kinova3DoorSimulator) -> dict:
-    """Finger angles and grip-site pose (lever frame) of a real front grasp of the lever, door shut
-    (:func:`~.staging.calibrated_grasp`)."""
+    """:func:`lever_in_hand` of a real front grasp of the lever, door shut (:func:`~.staging.calibrated_grasp`)."""
 
     def measure():
         set_door(sim, 0.0, 0.0)
         ok = stage_open_hand(sim, *front_grasp(sim))
         sim.settle(CALIBRATION_STEPS, gripper=1.0)
-        point, frame = lever_frame(sim)
-        ee_pos, ee_mat = sim.ee_pose()
-        return {
-            "gripper_qpos": sim.d.qpos[sim.grip_qpos].copy(),
-            "offset": frame.T @ (ee_pos - point),
-            "rotation": frame.T @ ee_mat,
-            "grasped": bool(sim.features()[LAYOUT_GRASPED]),
-            "ik_ok": ok,
-        }
+        return {**lever_in_hand(sim), "ik_ok": ok}
 
     return calibrated_grasp(sim, "lever", measure)
 
 
+#: where :func:`grip_lever` draws the open hand: (along, across, out) ranges in the lever's frame, the approach
+#: axis's tilt and the roll about it; real grasp and turn ends hold the lever 1-2 cm deeper than the calibrated
+#: grasp, up to 2.5 cm along and 1.3 cm across it, rolled 20-40 deg and tilted up to 30 deg to it
+GRIP_OFFSET = ((-0.025, 0.025), (-0.02, 0.02), (-0.025, 0.01))
+GRIP_TILT_DEG = 35.0
+GRIP_ROLL = np.radians(45.0)
+
+
+def grip_lever(sim: Kinova3DoorSimulator, rng: np.random.Generator) -> dict | None:
+    """:func:`lever_in_hand` of a real front grasp of the shut door's level lever from an open hand anywhere in
+    :data:`GRIP_OFFSET`, tilted and rolled up to :data:`GRIP_TILT_DEG` and :data:`GRIP_ROLL`, the fingers just
+    touching or squeezed (:func:`~.staging.close_on_object`, :func:`~.staging.sample_squeeze`), and the
+    hinge angle closing it left (the hand presses the door into its frame); None if that does not hold."""
+    set_door(sim, 0.0, 0.0)
+    offset = [rng.uniform(*bounds) for bounds in GRIP_OFFSET]
+    hand = front_grasp(sim, offset, sample_tilt(rng, GRIP_TILT_DEG), rng.uniform(-GRIP_ROLL, GRIP_ROLL))
+    if not (stage_open_hand(sim, *hand) and close_on_object(sim, sample_squeeze(rng))):
+        return None
+    return {**lever_in_hand(sim), "hinge": float(LAYOUT.view(sim.features())["hinge"])}
+
+
 def stage_holding_lever(sim: Kinova3DoorSimulator, hinge: float, latch: float, along: float = 0.0,
-                        pitch: float = 0.0, *, settle: int = HOLD_SETTLE_STEPS) -> bool:
-    """The lever held in a front grasp at these door angles, ``along`` the lever from the calibrated grasp and
-    turned by ``pitch`` about the closing axis (the fingers stay on the lever's top and bottom faces)."""
-    grasp = held_lever(sim)
+                        pitch: float = 0.0, *, grasp: dict | None = None, settle: int = HOLD_SETTLE_STEPS) -> bool:
+    """The lever held in a front grasp at these door angles, as ``grasp`` holds it (:func:`lever_in_hand`; default
+    the calibrated :func:`held_lever`), ``along`` the lever from there and turned by ``pitch`` about the closing
+    axis (the fingers stay on the lever's top and bottom faces)."""
+    grasp = held_lever(sim) if grasp is None else grasp
     set_door(sim, hinge, latch)
     point, frame = lever_frame(sim)
     ee_mat = frame @ grasp["rotation"]
     if pitch:
         ee_mat = rot_axis(ee_mat[:, 0], pitch) @ ee_mat
     _, ok = sim.solve_ik(point + frame @ (grasp["offset"] + np.array([along, 0.0, 0.0])), ee_mat)
-    sim.set_gripper(grasp["gripper_qpos"], 1.0)
+    sim.set_gripper(grasp["gripper_qpos"], grasp["command"])
     sim.finish_staging()
     if settle:
         sim.settle(settle, gripper=1.0)
@@ -157,9 +188,20 @@ def turn_origin(sim: Kinova3DoorSimulator, rng: np.random.Generator) -> None:
 
 
 def turn_probe(sim: Kinova3DoorSimulator, rng: np.random.Generator) -> None:
-    """The lever held anywhere from level to just short of turned, +-2 cm along it, pitched +-0.25 rad; door shut."""
-    redraw(sim, SPECS["turn"], lambda: stage_holding_lever(
-        sim, 0.0, rng.uniform(0.0, LATCH_TURNED - 0.05), rng.uniform(-0.02, 0.02), rng.uniform(-0.25, 0.25)))
+    """The lever held as a real grasp of it leaves it (:func:`grip_lever`), anywhere from level to just short of
+    turned, the door as that grasp left it.
+
+    The calibrated grasp alone held every start at one pose and one finger angle (+-2 cm along, pitched): grasp's
+    real ends (fingers at first touch, the hand 1.4 cm deeper and rolled 20-30 deg to the lever) lay outside all
+    of turn's recorded starts.
+    """
+
+    def draw():
+        grasp = grip_lever(sim, rng)
+        return grasp is not None and stage_holding_lever(sim, grasp["hinge"], rng.uniform(0.0, LATCH_TURNED - 0.05),
+                                                         grasp=grasp)
+
+    redraw(sim, SPECS["turn"], draw)
 
 
 def pull_origin(sim: Kinova3DoorSimulator, rng: np.random.Generator) -> None:
@@ -169,11 +211,19 @@ def pull_origin(sim: Kinova3DoorSimulator, rng: np.random.Generator) -> None:
 
 
 def pull_probe(sim: Kinova3DoorSimulator, rng: np.random.Generator) -> None:
-    """The lever held turned LATCH_TURNED to 1.55 rad, +-2 cm along it, pitched +-0.25 rad; door shut or ajar up to
-    HINGE_CLEAR."""
-    redraw(sim, SPECS["pull"], lambda: stage_holding_lever(
-        sim, rng.uniform(0.0, HINGE_CLEAR), rng.uniform(LATCH_TURNED, 1.55), rng.uniform(-0.02, 0.02),
-        rng.uniform(-0.25, 0.25)))
+    """The lever held as a real grasp of it leaves it (:func:`grip_lever`), turned LATCH_TURNED to 1.55 rad; the door
+    shut or ajar up to HINGE_CLEAR.
+
+    Turn's real ends hold the lever with the hand rolled 25-30 deg and tilted up to 27 deg to it and the fingers
+    wider apart, which the calibrated grasp alone never staged.
+    """
+
+    def draw():
+        grasp = grip_lever(sim, rng)
+        return grasp is not None and stage_holding_lever(sim, rng.uniform(0.0, HINGE_CLEAR),
+                                                         rng.uniform(LATCH_TURNED, 1.55), grasp=grasp)
+
+    redraw(sim, SPECS["pull"], draw)
 
 
 ORIGIN_STAGERS = {"reach": reach_origin, "grasp": grasp_origin, "turn": turn_origin, "pull": pull_origin}

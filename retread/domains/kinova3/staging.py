@@ -12,8 +12,8 @@ the contacts settle. The controller goals are then re-synced to the pose so the
 arm does not jump. A sampled pose whose open fingers would cut into the cup, or
 that collides, is redrawn inside the stager.
 
-The rotations, :func:`stage_open_hand`, :func:`calibrated_grasp` and :func:`redraw` serve every scene
-(:mod:`.door_staging` builds on them).
+The rotations, :func:`stage_open_hand`, :func:`close_on_object`, :func:`calibrated_grasp` and :func:`redraw`
+serve every scene (:mod:`.door_staging` builds on them).
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ from retread.skills.option import OptionSpec
 
 HOLD_SETTLE_STEPS = 1
 CALIBRATION_STEPS = 14
+MAX_CLOSING_STEPS = 20  # from fully open the pads meet a 4-6 cm object after 6-9 control steps
 MAX_REDRAWS = 30
 LAYOUT_GRASPED = LAYOUT.slice("grasped").start
 _FLIP = np.diag([1.0, -1.0, -1.0])  # cup frame from grip-site frame: cup axis = -approach axis
@@ -106,6 +107,28 @@ def stage_open_hand(sim: Kinova3Base, ee_pos, ee_mat) -> bool:
     sim.open_gripper()
     sim.finish_staging()
     return ok and sim.object_penetration() < 1e-4 and not sim.violations()
+
+
+def close_on_object(sim: Kinova3Base, squeeze: int) -> bool:
+    """Close the gripper where the hand is until both pads touch the object, then ``squeeze`` more control steps.
+
+    ``squeeze`` 0 leaves the fingers as a grasp option's TERM does (the first step both pads touch: the fingers
+    wider apart, the object where closing pushed it), :data:`CALIBRATION_STEPS` about as tight as the calibrated
+    grasp. False if the pads never both touch or the grasp is lost.
+    """
+    grasped = sim.layout.slice("grasped").start
+    for _ in range(MAX_CLOSING_STEPS):
+        sim.settle(1, gripper=1.0)
+        if sim.features()[grasped] > 0.5:
+            sim.settle(squeeze, gripper=1.0)
+            return bool(sim.features()[grasped] > 0.5) and not sim.violations()
+    return False
+
+
+def sample_squeeze(rng) -> int:
+    """Steps :func:`close_on_object` keeps closing: none half the time (as a grasp's TERM leaves the object), else up
+    to :data:`CALIBRATION_STEPS`."""
+    return 0 if rng.uniform() < 0.5 else int(rng.integers(1, CALIBRATION_STEPS + 1))
 
 
 def calibrated_grasp(sim: Kinova3Base, what: str, measure: Callable[[], dict]) -> dict:

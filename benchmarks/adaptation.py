@@ -27,7 +27,7 @@ from retread.adaptation.adapters import get_adapter, pair_label
 from retread.adaptation.library import Library
 from retread.domains import get_domain
 from retread.errors import RunInUseError
-from retread.planning.figures import training_samples_bars
+from retread.experiments.figures import training_samples_bars
 from retread.defaults import DEFAULT_DOMAIN
 from retread.skills.zoo import adapted_manifests
 

@@ -5,7 +5,7 @@ and each downstream option's predicted success where the real upstream hands ove
     .venv/bin/python benchmarks/calibration.py --domain kinova3 --episodes 200
 
 Runs the plan's chain from each start position ``--episodes`` times per variant on seeds the oracle never saw
-(:mod:`retread.planning.calibration`), prints one line per sequence and pair with every estimator's prediction, and
+(:mod:`retread.experiments.calibration`), prints one line per sequence and pair with every estimator's prediction, and
 writes everything with the command
 to ``docs/figures/calibration-<domain>.json`` (``--json PATH`` for another file).
 """
@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from retread.planning.calibration import HELD_OUT_SEED, calibrate
+from retread.experiments.calibration import HELD_OUT_SEED, calibrate
 from retread.defaults import DEFAULT_DOMAIN
 from retread.skills.io import write_bytes_atomic
 

@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from retread.planning.evaluation import evaluate
+from retread.experiments.evaluation import evaluate
 from retread.defaults import DEFAULT_DOMAIN
 
 

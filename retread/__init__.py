@@ -36,8 +36,8 @@ __version__ = "0.1.0"
 # name -> the module that defines it, imported on first use (the planner, the oracle and torch are not cheap)
 _LAZY = {
     "predict": "retread.planning.predict",
-    "plan_and_execute": "retread.planning.run",
-    "evaluate": "retread.planning.evaluation",
+    "plan_and_execute": "retread.experiments.run",
+    "evaluate": "retread.experiments.evaluation",
     "load_option": "retread.adaptation.library",
     "register_option": "retread.planning.htn",
     "register_task": "retread.planning.htn",

@@ -94,8 +94,8 @@ def run_cmd(
     """Plan → predict → adapt → execute TASK for N episodes; predicted vs measured success."""
     from rich.progress import Progress
 
-    from retread.planning.pool import default_workers
-    from retread.planning.run import plan_and_execute
+    from retread.experiments.pool import default_workers
+    from retread.experiments.run import plan_and_execute
 
     workers = default_workers() if workers is None else workers
 
@@ -290,7 +290,7 @@ def evaluate_cmd(
     """The paper's protocol: success of every contiguous sequence of TASK's plan, per variant, over SETS x EPISODES."""
     from rich.progress import Progress
 
-    from retread.planning.evaluation import evaluate
+    from retread.experiments.evaluation import evaluate
 
     names = [v.strip() for v in variants.split(",") if v.strip()]
     with Progress(console=console, transient=True, disable=not console.is_terminal) as bar:
@@ -333,8 +333,8 @@ def plot_cmd(
     """Write one of the paper's figures as PNG + CSV, from the ledger or the zoo."""
     from retread.adaptation.library import Library
     from retread.errors import choose
-    from retread.planning import figures
-    from retread.planning.evaluation import INDEPENDENT, load_report
+    from retread.experiments import figures
+    from retread.experiments.evaluation import INDEPENDENT, load_report
     from retread.planning.htn import task_domain
 
     choose("plot", kind, ("success", "samples", "sets", "calibration"))

@@ -3,7 +3,7 @@
 A spawn worker is a fresh interpreter: importing retread registers the built-in domains, tasks and adapters, but
 not what the user's program registered (a script's ``if __name__ == "__main__":`` block does not run there).
 Each public ``register_*`` function records its call with :func:`remember`; the process pool
-(:mod:`retread.planning.pool`) hands every worker the :func:`snapshot` and the worker :func:`replay`\\ s it before
+(:mod:`retread.experiments.pool`) hands every worker the :func:`snapshot` and the worker :func:`replay`\\ s it before
 its first task. Registering a name again replaces it, so replaying what a worker already has changes nothing.
 
 What is registered travels to the workers by pickle: define the domain's class, the HTN methods and the adapter's

@@ -25,7 +25,7 @@ from retread.adaptation.library import Library
 from retread.defaults import DEFAULT_DOMAIN
 from retread.domains import domain_names
 from retread.domains.training import default_run_dir
-from retread.planning.evaluation import Ledger, load_report, sequence_label
+from retread.experiments.evaluation import Ledger, load_report, sequence_label
 
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = ROOT / "docs" / "figures"

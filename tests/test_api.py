@@ -21,7 +21,7 @@ import retread.registrations as registrations_module
 from retread.adaptation.adapters import ADAPTERS, OriginAdapter
 from retread.errors import RetreadError
 from retread.planning import htn
-from retread.planning.pool import spawn_pool
+from retread.experiments.pool import spawn_pool
 from tiny import tiny_config
 import toy_domain
 
@@ -44,7 +44,7 @@ def test_version_and_public_names():
     assert retread.__version__ == metadata.version("retread")
     for name in retread.__all__:
         assert getattr(retread, name) is not None, name
-    assert retread.plan_and_execute.__module__ == "retread.planning.run"
+    assert retread.plan_and_execute.__module__ == "retread.experiments.run"
     with pytest.raises(AttributeError):
         retread.no_such_thing
 
@@ -119,7 +119,7 @@ def test_registrations_reach_spawn_workers(registries, tmp_path):
         seen = pool.submit(_registered_in_a_worker).result()
     assert "toy" in seen["domains"] and "press_button" in seen["tasks"] and "copy-origin" in seen["adapters"]
     from retread.adaptation.selection import method_names
-    from retread.planning.evaluation import variant_names
+    from retread.experiments.evaluation import variant_names
 
     assert "copy-origin" in method_names() and "copy-origin" in variant_names()
 

@@ -18,14 +18,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-import retread.planning.evaluation as evaluation
+import retread.experiments.evaluation as evaluation
 from retread.cli import main
 from retread.domains import get_domain
 from retread.domains.base import Domain
 from retread.errors import RetreadError
-from retread.planning.evaluation import Ledger, evaluate
+from retread.experiments.evaluation import Ledger, evaluate
 from retread.planning.predict import predict
-from retread.planning.run import plan_and_execute
+from retread.experiments.run import plan_and_execute
 from retread.skills.samples import SampleSet
 from retread.skills.zoo import read_entry
 

@@ -1,5 +1,5 @@
 """Issue 17's acceptance on the kinematic domain: the oracle's a-priori sequence predictions against chain runs on
-held-out seeds (:mod:`retread.planning.calibration`), for the protocol's 10 sequences x {independent, auto}, by
+held-out seeds (:mod:`retread.experiments.calibration`), for the protocol's 10 sequences x {independent, auto}, by
 both estimators with a per-start model (competence, value).
 
 60 chain runs per variant and start position keep this around two minutes; at that size the measured rate's own
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS
-from retread.planning.calibration import calibrate
+from retread.experiments.calibration import calibrate
 
 
 @pytest.fixture(scope="module")

@@ -14,12 +14,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import retread.planning.evaluation as evaluation
+import retread.experiments.evaluation as evaluation
 from retread.cli import main
 from retread.domains import get_domain
 from retread.errors import RetreadError
-from retread.planning import figures
-from retread.planning.evaluation import (
+from retread.experiments import figures
+from retread.experiments.evaluation import (
     EvaluationReport,
     Ledger,
     contiguous_sequences,

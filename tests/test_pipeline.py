@@ -141,7 +141,7 @@ def test_executor_runs_the_plan_and_checks_the_goal(library):
 
 def test_plan_and_execute_gives_the_same_episodes_on_two_workers():
     """Episode e always runs with seed + e, so splitting the episodes over a process pool changes nothing."""
-    from retread.planning.run import plan_and_execute
+    from retread.experiments.run import plan_and_execute
 
     def outcomes(workers):
         report = plan_and_execute("pick_place", DOMAIN, episodes=6, seed=11, workers=workers, log=lambda _: None)

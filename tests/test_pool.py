@@ -11,7 +11,7 @@ from pathlib import Path
 
 DRIVER = """
 import time
-from retread.planning.pool import spawn_pool
+from retread.experiments.pool import spawn_pool
 
 pool = spawn_pool(2)
 futures = [pool.submit(time.sleep, 300) for _ in range(2)]

@@ -43,8 +43,8 @@ import numpy as np
 from retread.adaptation.adapters import ADAPTERS
 from retread.adaptation.library import Library
 from retread.errors import RetreadError, choose, validated
+from retread.experiments.pool import default_workers, spawn_pool
 from retread.planning import htn
-from retread.planning.pool import default_workers, spawn_pool
 from retread.planning.predict import initial_facts, make_oracle
 from retread.skills.io import write_bytes_atomic
 from retread.stats import wilson_interval

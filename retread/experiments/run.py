@@ -11,9 +11,9 @@ from retread.adaptation.library import Library
 from retread.adaptation.selection import Repair, method_names, repair
 from retread.defaults import DEFAULT_TARGET
 from retread.errors import RetreadError, choose, validated
+from retread.experiments.pool import spawn_pool
 from retread.planning.executor import EpisodeReport, Executor
 from retread.planning.htn import task_domain
-from retread.planning.pool import spawn_pool
 from retread.planning.predict import TaskPrediction, predict
 from retread.stats import rate_with_interval
 

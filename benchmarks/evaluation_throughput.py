@@ -19,8 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from retread.experiments.evaluation import evaluate
 from retread.defaults import DEFAULT_DOMAIN
+from retread.experiments.evaluation.protocol import evaluate
 
 
 def episodes_per_second(workers: int, args, ledger: Path) -> float:

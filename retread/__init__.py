@@ -37,7 +37,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "predict": "retread.planning.predict",
     "plan_and_execute": "retread.experiments.run",
-    "evaluate": "retread.experiments.evaluation",
+    "evaluate": "retread.experiments.evaluation.protocol",
     "load_option": "retread.adaptation.library",
     "register_option": "retread.planning.htn",
     "register_task": "retread.planning.htn",

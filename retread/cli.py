@@ -290,7 +290,7 @@ def evaluate_cmd(
     """The paper's protocol: success of every contiguous sequence of TASK's plan, per variant, over SETS x EPISODES."""
     from rich.progress import Progress
 
-    from retread.experiments.evaluation import evaluate
+    from retread.experiments.evaluation.protocol import evaluate
 
     names = [v.strip() for v in variants.split(",") if v.strip()]
     with Progress(console=console, transient=True, disable=not console.is_terminal) as bar:
@@ -334,7 +334,7 @@ def plot_cmd(
     from retread.adaptation.library import Library
     from retread.errors import choose
     from retread.experiments import figures
-    from retread.experiments.evaluation import INDEPENDENT, load_report
+    from retread.experiments.evaluation.protocol import INDEPENDENT, load_report
     from retread.planning.htn import task_domain
 
     choose("plot", kind, ("success", "samples", "sets", "calibration"))

@@ -25,7 +25,8 @@ from retread.adaptation.library import Library
 from retread.defaults import DEFAULT_DOMAIN
 from retread.domains import domain_names
 from retread.domains.training import default_run_dir
-from retread.experiments.evaluation import Ledger, load_report, sequence_label
+from retread.experiments.evaluation.ledger import Ledger
+from retread.experiments.evaluation.protocol import load_report, sequence_label
 
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = ROOT / "docs" / "figures"

@@ -18,14 +18,15 @@ from pathlib import Path
 import pytest
 import yaml
 
-import retread.experiments.evaluation as evaluation
+import retread.experiments.evaluation.ledger as ledger_module
 from retread.cli import main
 from retread.domains import get_domain
 from retread.domains.base import Domain
 from retread.errors import RetreadError
-from retread.experiments.evaluation import Ledger, evaluate
-from retread.planning.predict import predict
+from retread.experiments.evaluation.ledger import Ledger
+from retread.experiments.evaluation.protocol import evaluate, load_report
 from retread.experiments.run import plan_and_execute
+from retread.planning.predict import predict
 from retread.skills.samples import SampleSet
 from retread.skills.zoo import read_entry
 
@@ -295,7 +296,7 @@ def test_a_ledger_in_a_missing_folder_is_refused_not_created(sandbox, capsys):
 
 
 def test_a_locked_ledger_is_one_line(tmp_path, monkeypatch):
-    monkeypatch.setattr(evaluation, "LOCK_TIMEOUT_S", 0.1)
+    monkeypatch.setattr(ledger_module, "LOCK_TIMEOUT_S", 0.1)
     meta = {"domain": "kinematic", "task": "pick_place", "plan": ["grasp", "lift"], "seed": 0, "episodes_per_set": 1}
     path = tmp_path / "eval.sqlite"
     Ledger(path, meta).close()
@@ -316,5 +317,5 @@ def test_reading_a_ledger_never_writes_it(tmp_path):
     path = tmp_path / "eval.sqlite"
     Ledger(path, meta).close()
     before = snapshot(tmp_path)
-    evaluation.load_report(path)
+    load_report(path)
     assert snapshot(tmp_path) == before

@@ -14,14 +14,15 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import retread.experiments.evaluation as evaluation
+import retread.experiments.evaluation.backends as backends
+import retread.experiments.evaluation.protocol as protocol
 from retread.cli import main
 from retread.domains import get_domain
 from retread.errors import RetreadError
 from retread.experiments import figures
-from retread.experiments.evaluation import (
+from retread.experiments.evaluation.ledger import Ledger
+from retread.experiments.evaluation.protocol import (
     EvaluationReport,
-    Ledger,
     contiguous_sequences,
     episode_seed,
     evaluate,
@@ -207,7 +208,7 @@ def test_unknown_variant_and_backend_say_did_you_mean(tmp_path):
 
 def force_not_composable(monkeypatch):
     """Make the oracle call every pair not composable, so that every variant needs adaptations."""
-    real = evaluation._pair_predictions
+    real = protocol._pair_predictions
 
     def not_composable(library, plan):
         pairs = real(library, plan)
@@ -215,7 +216,7 @@ def force_not_composable(monkeypatch):
             pair.verdict = "not composable"
         return pairs
 
-    monkeypatch.setattr(evaluation, "_pair_predictions", not_composable)
+    monkeypatch.setattr(protocol, "_pair_predictions", not_composable)
 
 
 @needs_chain
@@ -264,9 +265,9 @@ def test_ray_backend_is_named_when_missing(tmp_path, monkeypatch):
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", no_ray)
-    task = evaluation.SetTask(DOMAIN, None, "independent", "grasp", 0, (), ((0, 1),))
+    task = backends.SetTask(DOMAIN, None, "independent", "grasp", 0, (), ((0, 1),))
     with pytest.raises(RetreadError, match=r"pip install 'retread\[ray\]'"):
-        evaluation._run_ray([task], 1, None, lambda rows: None)
+        backends.run_ray([task], 1, None, lambda rows: None)
 
 
 @needs_chain
@@ -406,7 +407,7 @@ def test_ray_reruns_a_set_whose_worker_died(zoo, tmp_path):
     ray = pytest.importorskip("ray")
     sha = {o: json.loads((zoo / o / "manifest.json").read_text())["files"]["model.zip"] for o in CHAIN}
     chain = tuple((o, None, sha[o]) for o in CHAIN)
-    tasks = [evaluation.SetTask(DOMAIN, str(zoo), "independent", CHAIN[0], i, chain, ((0, 11 + i), (1, 21 + i)), True)
+    tasks = [backends.SetTask(DOMAIN, str(zoo), "independent", CHAIN[0], i, chain, ((0, 11 + i), (1, 21 + i)), True)
              for i in range(2)]
     marker = tmp_path / "worker-died"
 
@@ -416,17 +417,17 @@ def test_ray_reruns_a_set_whose_worker_died(zoo, tmp_path):
         if task.set_index == 0 and not marker.exists():
             marker.touch()
             os._exit(1)  # the worker process dies in the middle of its set
-        return evaluation.run_set(task)
+        return backends.run_set(task)
 
     results = []
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        evaluation._run_ray(tasks, 2, None, results.append, work=dies_once)
+        backends.run_ray(tasks, 2, None, results.append, work=dies_once)
     finally:
         ray.shutdown()
     assert marker.exists()
     assert sorted((r["set_index"], r["episode"]) for rows in results for r in rows) == [(0, 0), (0, 1), (1, 0), (1, 1)]
-    evaluation._run_local(tasks[:1], 1, results.append)
+    backends.run_local(tasks[:1], 1, results.append)
     assert results[-1] == next(rows for rows in results if rows[0]["set_index"] == 0)  # the rerun is the same set
 
 

@@ -1,6 +1,6 @@
 """Is the oracle calibrated? Its a-priori predictions against chain runs it never saw, for every estimator.
 
-For every variant (``independent``, ``auto``: the zoo entries :func:`~retread.experiments.evaluation.variant_mapping`
+For every variant (``independent``, ``auto``: the zoo entries :func:`~retread.experiments.evaluation.protocol.variant_mapping`
 picks) the chain of the plan is run from each start position (its first option's origin, as the evaluation
 protocol starts it), ``episodes`` times, on seeds from ``seed`` on that the oracle's sets never used. From those
 runs:
@@ -29,7 +29,7 @@ from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS, Oracl
 from retread.composability.sets import OptionRecord
 from retread.domains.base import OwnOrigin, StatePool
 from retread.domains.chain import measure_chain
-from retread.experiments.evaluation import prefix_success, sequence_label, variant_mapping
+from retread.experiments.evaluation.protocol import prefix_success, sequence_label, variant_mapping
 from retread.planning import htn
 from retread.planning.predict import initial_facts, make_oracle
 from retread.stats import rate_with_interval

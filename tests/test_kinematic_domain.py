@@ -11,14 +11,9 @@ from gymnasium.utils.env_checker import check_env
 
 from retread.domains import env_id, get_domain
 from retread.domains.base import StatePool
-from retread.domains.kinematic import (
-    LAYOUT,
-    OBS,
-    REL_SCALE,
-    KinematicDomain,
-    KinematicSimulator,
-    wrap_half_pi,
-)
+from retread.domains.kinematic import KinematicDomain
+from retread.domains.kinematic.options import LAYOUT
+from retread.domains.kinematic.simulator import OBS, REL_SCALE, KinematicSimulator, wrap_half_pi
 from retread.errors import RetreadError
 
 OPTIONS = KinematicDomain.option_names

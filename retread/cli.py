@@ -16,7 +16,21 @@ from rich.console import Console
 from rich.table import Table
 
 from retread.errors import RetreadError, validated
-from retread.defaults import DEFAULT_DOMAIN, DEFAULT_TARGET
+from retread.defaults import (
+    DEFAULT_ADAPTATION_BUDGET,
+    DEFAULT_DOMAIN,
+    DEFAULT_EPISODES,
+    DEFAULT_EPISODES_PER_SET,
+    DEFAULT_ESTIMATOR,
+    DEFAULT_MEASURE_EPISODES,
+    DEFAULT_METHOD,
+    DEFAULT_REPAIR_BUDGET,
+    DEFAULT_SETS,
+    DEFAULT_TARGET,
+    DEFAULT_TASK,
+    DEFAULT_THRESHOLD,
+    RUNS_DIR,
+)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Plan, predict, adapt and execute sequences of trained options.")
 zoo_app = typer.Typer(no_args_is_help=True, help="Inspect the shipped trained options.")
@@ -55,11 +69,11 @@ def _prediction_table(prediction) -> Table:
 @app.command("predict")
 @validated
 def predict_cmd(
-    task: str = typer.Argument("pick_place"),
+    task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
-    estimator: str = typer.Option("competence", help="competence, value, coverage, classifier or connected: which one gives the "
+    estimator: str = typer.Option(DEFAULT_ESTIMATOR, help="competence, value, coverage, classifier or connected: which one gives the "
                                                      "verdict; the sequence multiplies value's model under value, else competence's"),
-    threshold: float = typer.Option(0.8, help="overlap at or above which a pair is called composable"),
+    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="overlap at or above which a pair is called composable"),
     seed: int = typer.Option(0),
     as_json: bool = typer.Option(False, "--json", help="print the prediction as JSON"),
 ):
@@ -79,15 +93,15 @@ def predict_cmd(
 @app.command("run")
 @validated
 def run_cmd(
-    task: str = typer.Argument("pick_place"),
+    task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
-    method: str = typer.Option("auto", help="auto (plan-level repair), none, or one adaptation method for every pair judged not composable (see `retread adapt --help`)"),
-    budget: int = typer.Option(0, help="env steps the repair may train for (0: only repairs already in the zoo; "
+    method: str = typer.Option(DEFAULT_METHOD, help="auto (plan-level repair), none, or one adaptation method for every pair judged not composable (see `retread adapt --help`)"),
+    budget: int = typer.Option(DEFAULT_REPAIR_BUDGET, help="env steps the repair may train for (0: only repairs already in the zoo; "
                                        "auto: for the whole plan, a named method: per pair)"),
     target: float = typer.Option(DEFAULT_TARGET, help="auto: the predicted task success the plan-level repair aims for"),
-    episodes: int = typer.Option(20),
+    episodes: int = typer.Option(DEFAULT_EPISODES),
     seed: int = typer.Option(0),
-    estimator: str = typer.Option("competence"),
+    estimator: str = typer.Option(DEFAULT_ESTIMATOR),
     workers: Optional[int] = typer.Option(None, help="worker processes for the episodes (default: every core); the result is the same for any number"),
     as_json: bool = typer.Option(False, "--json"),
 ):
@@ -130,10 +144,10 @@ def run_cmd(
 @app.command("repair")
 @validated
 def repair_cmd(
-    task: str = typer.Argument("pick_place"),
+    task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
     target: float = typer.Option(DEFAULT_TARGET, help="the predicted task success to reach"),
-    budget: int = typer.Option(0, help="env steps the whole plan's repairs may train for (0: only what the zoo has)"),
+    budget: int = typer.Option(DEFAULT_REPAIR_BUDGET, help="env steps the whole plan's repairs may train for (0: only what the zoo has)"),
     seed: int = typer.Option(0),
 ):
     """Plan-level repair of TASK: retrain the weakest links of the whole plan until its predicted success reaches
@@ -217,7 +231,7 @@ def adapt_cmd(
     downstream: str,
     method: str = typer.Option(..., help="origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune or rm-suffix-finetune"),
     domain: str = DomainOpt,
-    budget: int = typer.Option(50_000, help="env steps the retraining may use"),
+    budget: int = typer.Option(DEFAULT_ADAPTATION_BUDGET, help="env steps the retraining may use"),
     seed: int = typer.Option(0),
     upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from (origin methods)"),
     after: Optional[str] = typer.Option(None, help="the options (or adapted entries) run before UPSTREAM in the plan, "
@@ -226,7 +240,7 @@ def adapt_cmd(
     then: Optional[str] = typer.Option(None, help="the options (or adapted entries) run after DOWNSTREAM in the plan, "
                                                   "comma-separated, e.g. place (rm-suffix-finetune: UPSTREAM is trained "
                                                   "to end where they all succeed)"),
-    measure_episodes: int = typer.Option(200, help="episodes to measure pair success before and after"),
+    measure_episodes: int = typer.Option(DEFAULT_MEASURE_EPISODES, help="episodes to measure pair success before and after"),
     force: bool = typer.Option(False, help="publish even an adaptation that measures below the zoo entry it replaces"),
 ):
     """Adapt the pair UPSTREAM -> DOWNSTREAM with METHOD (cached in the zoo)."""
@@ -273,17 +287,17 @@ def evaluate_option_cmd(
 @app.command("evaluate")
 @validated
 def evaluate_cmd(
-    task: str = typer.Argument("pick_place"),
+    task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
     variants: str = typer.Option("independent", help="comma-separated: independent, auto (the plan-level repair `run --method auto` uses, from the zoo) and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune)"),
-    sets: int = typer.Option(100, help="sets per sequence (the paper: 100)"),
-    episodes_per_set: int = typer.Option(10, help="episodes per set (the paper: 10)"),
+    sets: int = typer.Option(DEFAULT_SETS, help="sets per sequence (the paper: 100)"),
+    episodes_per_set: int = typer.Option(DEFAULT_EPISODES_PER_SET, help="episodes per set (the paper: 10)"),
     seed: int = typer.Option(0),
     ledger: Optional[Path] = typer.Option(None, help="SQLite ledger, resumed if it exists; default runs/<domain>/<task>-eval.sqlite"),
     backend: str = typer.Option("local", help="local (process pool) or ray"),
     workers: Optional[int] = typer.Option(None, help="worker processes (default: every core); 1 runs in-process"),
     address: Optional[str] = typer.Option(None, help="Ray cluster address for --backend ray (default: start a local Ray)"),
-    budget: int = typer.Option(50_000, help="env steps a missing adaptation may train for (with --train-missing)"),
+    budget: int = typer.Option(DEFAULT_ADAPTATION_BUDGET, help="env steps a missing adaptation may train for (with --train-missing)"),
     train_missing: bool = typer.Option(False, "--train-missing/--no-train-missing", help="train adaptations the zoo lacks instead of stopping"),
     csv_path: Optional[Path] = typer.Option(None, "--csv", help="also write the table as CSV"),
 ):
@@ -323,7 +337,7 @@ def evaluate_cmd(
 def plot_cmd(
     kind: str = typer.Argument(..., help="success (Fig. 9), samples (Fig. 10), sets (Figs. 6-8) or calibration"),
     domain: Optional[str] = TaskDomainOpt,
-    task: str = typer.Option("pick_place", help="the task whose default ledger to read"),
+    task: str = typer.Option(DEFAULT_TASK, help="the task whose default ledger to read"),
     ledger: Optional[Path] = typer.Option(None, help="evaluation ledger (success, calibration); default runs/<domain>/<task>-eval.sqlite"),
     pair: Optional[tuple[str, str]] = typer.Option(None, "--pair", help="sets: UPSTREAM DOWNSTREAM, e.g. --pair reach grasp"),
     variant: Optional[str] = typer.Option(None, help="sets: an adapted zoo entry of either option to draw as well; "
@@ -334,13 +348,13 @@ def plot_cmd(
     from retread.adaptation.library import Library
     from retread.errors import choose
     from retread.experiments import figures
-    from retread.experiments.evaluation.protocol import INDEPENDENT, load_report
+    from retread.experiments.evaluation.protocol import INDEPENDENT, default_ledger, load_report
     from retread.planning.htn import task_domain
 
     choose("plot", kind, ("success", "samples", "sets", "calibration"))
     library = Library.of(task_domain(task, domain))
-    figures_dir = Path("runs") / library.domain.name / "figures"
-    ledger = ledger or Path("runs") / library.domain.name / f"{task}-eval.sqlite"
+    figures_dir = RUNS_DIR / library.domain.name / "figures"
+    ledger = ledger or default_ledger(library.domain.name, task)
     if kind == "success":
         report = load_report(ledger)
         path = figures.success_bars(report, out or figures_dir / f"{report.task}-success.png")

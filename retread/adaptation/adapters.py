@@ -44,6 +44,7 @@ from retread.adaptation.tasks import GoalPoseTask, SupportTask
 from retread.composability.feasibility import SuffixFeasibility
 from retread.composability.oracle import Oracle
 from retread.composability.sets import OptionRecord
+from retread.defaults import DEFAULT_MEASURE_EPISODES
 from retread.domains.base import Mixture, OwnOrigin, StatePool
 from retread.domains.chain import chain_end_states, measure_chain, suffix_samples
 from retread.domains.training import default_run_dir, option_config, option_job
@@ -302,7 +303,8 @@ class Adapter(ABC):
 
     @validated
     def adapt(self, library: Library, upstream: str, downstream: str, budget: int, *, seed: int = 0,
-              upstream_variant: str | None = None, context: Context | None = None, measure_episodes: int = 200,
+              upstream_variant: str | None = None, context: Context | None = None,
+              measure_episodes: int = DEFAULT_MEASURE_EPISODES,
               force: bool = False, log=print, progress: bool = False, then: Context | None = None) -> Adaptation:
         """Adapt the pair; ``upstream_variant`` is an adapted upstream to chain from (downstream methods),
         ``context`` the options run before the upstream in the plan, ``then`` those run after the downstream (methods

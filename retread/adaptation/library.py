@@ -8,6 +8,7 @@ from pathlib import Path
 
 from retread.composability.oracle import Oracle
 from retread.composability.sets import OptionRecord
+from retread.defaults import DEFAULT_ESTIMATOR, DEFAULT_THRESHOLD
 from retread.domains import get_domain
 from retread.domains.base import Domain, OptionEnv
 from retread.errors import RetreadError
@@ -71,7 +72,7 @@ class Library:
     def _spaces(self):
         return self.domain.spaces()
 
-    def oracle(self, *, estimator: str = "competence", threshold: float = 0.8, seed: int = 0) -> Oracle:
+    def oracle(self, *, estimator: str = DEFAULT_ESTIMATOR, threshold: float = DEFAULT_THRESHOLD, seed: int = 0) -> Oracle:
         """The composability oracle in this domain's comparison space."""
         return Oracle(self.domain.oracle_embedding, pose=self.domain.start_pose, estimator=estimator,
                       threshold=threshold, seed=seed)

@@ -23,7 +23,7 @@ from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context,
                                          context_suffixes, final, get_adapter)
 from retread.adaptation.library import Library
 from retread.composability.oracle import PairPrediction
-from retread.defaults import DEFAULT_TARGET
+from retread.defaults import DEFAULT_REPAIR_BUDGET, DEFAULT_TARGET
 from retread.errors import RetreadError, choose
 from retread.skills.zoo import ZooEntry
 
@@ -353,7 +353,7 @@ def describe_candidate(c: Candidate, before: float) -> str:
             f"{before:.1%} → {c.success:.1%} ({c.pair.downstream} {source})")
 
 
-def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float = DEFAULT_TARGET, budget: int = 0,
+def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float = DEFAULT_TARGET, budget: int = DEFAULT_REPAIR_BUDGET,
                 seed: int = 0, train: bool = True, measure_episodes: int = 100, log=print) -> Repair:
     """Repair the plan whose adjacent pairs are ``pairs`` until its predicted success reaches ``target``.
 

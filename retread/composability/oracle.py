@@ -39,6 +39,7 @@ from sklearn.model_selection import StratifiedKFold, cross_val_score
 
 from retread.composability.distance import PoseIndex
 from retread.composability.sets import OptionRecord
+from retread.defaults import DEFAULT_ESTIMATOR, DEFAULT_THRESHOLD
 from retread.errors import choose
 from retread.skills.features import EE_POS, EE_QUAT, FeatureView
 from retread.skills.io import atomic_path
@@ -372,8 +373,8 @@ class Oracle:
         embed: Embedding,
         *,
         pose: StartPose = absolute_ee_pose,
-        estimator: str = "competence",
-        threshold: float = 0.8,
+        estimator: str = DEFAULT_ESTIMATOR,
+        threshold: float = DEFAULT_THRESHOLD,
         min_downstream_success: float = 0.5,
         min_samples: int = 30,
         k: int = 10,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from retread.defaults import RUNS_DIR
 from retread.domains.base import BroadInit, Domain, OptionTask, OwnOrigin, StartDistribution
 from retread.errors import RetreadError, validated
 from retread.skills.config import TrainConfig, resolve
@@ -41,7 +42,7 @@ def option_config(domain: Domain, option: str, **overrides) -> TrainConfig:
 
 
 def default_run_dir(domain: Domain, name: str, seed: int) -> Path:
-    return Path("runs") / domain.name / f"{name}-seed{seed}"
+    return RUNS_DIR / domain.name / f"{name}-seed{seed}"
 
 
 @validated(unchecked=("domain",))

@@ -9,7 +9,16 @@ import numpy as np
 
 from retread.adaptation.library import Library
 from retread.adaptation.selection import Repair, method_names, repair
-from retread.defaults import DEFAULT_TARGET
+from retread.defaults import (
+    DEFAULT_EPISODES,
+    DEFAULT_ESTIMATOR,
+    DEFAULT_MAX_REPLANS,
+    DEFAULT_METHOD,
+    DEFAULT_REPAIR_BUDGET,
+    DEFAULT_TARGET,
+    DEFAULT_TASK,
+    DEFAULT_THRESHOLD,
+)
 from retread.errors import RetreadError, choose, validated
 from retread.experiments.pool import spawn_pool
 from retread.planning.executor import EpisodeReport, Executor
@@ -95,16 +104,16 @@ def _run_episodes(domain: str, zoo, task: str, variants: dict, max_replans: int,
 
 @validated
 def plan_and_execute(
-    task: str = "pick_place",
+    task: str = DEFAULT_TASK,
     domain: str | None = None,
     *,
-    method: str = "auto",
-    episodes: int = 20,
+    method: str = DEFAULT_METHOD,
+    episodes: int = DEFAULT_EPISODES,
     seed: int = 0,
-    estimator: str = "competence",
-    threshold: float = 0.8,
-    max_replans: int = 2,
-    budget: int = 0,
+    estimator: str = DEFAULT_ESTIMATOR,
+    threshold: float = DEFAULT_THRESHOLD,
+    max_replans: int = DEFAULT_MAX_REPLANS,
+    budget: int = DEFAULT_REPAIR_BUDGET,
     target: float = DEFAULT_TARGET,
     workers: int = 1,
     on_episode: Callable[[int, EpisodeReport], None] | None = None,

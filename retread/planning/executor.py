@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from retread.defaults import DEFAULT_MAX_REPLANS
 from retread.domains.base import Continue, OwnOrigin
 from retread.domains.chain import ChainRunner, StepOutcome
 from retread.errors import RetreadError
@@ -38,7 +39,8 @@ class Executor:
     predicted to fail (below ``min_competence``) is not launched blind: the executor replans, and ends the episode
     when the plan from there starts with that same option again (nothing can recover)."""
 
-    def __init__(self, library: Library, task: str, variants: dict[str, str | None] | None = None, max_replans: int = 2,
+    def __init__(self, library: Library, task: str, variants: dict[str, str | None] | None = None,
+                 max_replans: int = DEFAULT_MAX_REPLANS,
                  min_competence: float = MIN_COMPETENCE):
         self.library, self.task, self.max_replans, self.min_competence = library, task, max_replans, min_competence
         self.domain = library.domain

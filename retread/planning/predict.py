@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from retread.composability.oracle import Oracle, PairPrediction, SequencePrediction
+from retread.defaults import DEFAULT_ESTIMATOR, DEFAULT_THRESHOLD
 from retread.planning import htn
 from retread.adaptation.library import Library
 from retread.errors import RetreadError, validated
@@ -42,7 +43,8 @@ def initial_facts(task: str) -> dict[str, bool]:
     return {fact: False for fact in htn.task_facts(task)}
 
 
-def make_oracle(library: Library, *, estimator: str = "competence", threshold: float = 0.8, seed: int = 0) -> Oracle:
+def make_oracle(library: Library, *, estimator: str = DEFAULT_ESTIMATOR, threshold: float = DEFAULT_THRESHOLD,
+                seed: int = 0) -> Oracle:
     return library.oracle(estimator=estimator, threshold=threshold, seed=seed)
 
 
@@ -51,8 +53,8 @@ def predict(
     task: str,
     domain: str | None = None,
     *,
-    estimator: str = "competence",
-    threshold: float = 0.8,
+    estimator: str = DEFAULT_ESTIMATOR,
+    threshold: float = DEFAULT_THRESHOLD,
     seed: int = 0,
     variants: dict[str, str | None] | None = None,
 ) -> TaskPrediction:

@@ -30,6 +30,13 @@ import numpy as np
 
 from retread.adaptation.adapters import ADAPTERS
 from retread.adaptation.library import Library
+from retread.defaults import (
+    DEFAULT_ADAPTATION_BUDGET,
+    DEFAULT_EPISODES_PER_SET,
+    DEFAULT_SETS,
+    DEFAULT_TASK,
+    RUNS_DIR,
+)
 from retread.errors import RetreadError, choose, validated
 from retread.experiments.evaluation.backends import BACKENDS, SetTask, run_sets
 from retread.experiments.evaluation.ledger import Ledger
@@ -119,7 +126,8 @@ def _pair_predictions(library: Library, plan: Sequence[str]):
     return [oracle.pair(a, b) for a, b in zip(records, records[1:])]
 
 
-def variant_mapping(library: Library, plan: Sequence[str], variant: str, *, budget: int = 50_000,
+def variant_mapping(library: Library, plan: Sequence[str], variant: str, *,
+                    budget: int = DEFAULT_ADAPTATION_BUDGET,
                     train_missing: bool = False, pairs=None, seed: int = 0, log=print) -> dict[str, str]:
     """option -> adapted zoo entry for ``variant`` (``independent``: none).
 
@@ -259,6 +267,11 @@ def _report(ledger: Ledger, variants: Sequence[str] | None, sets: int | None) ->
     return EvaluationReport(meta["task"], meta["domain"], plan, per_set, variants, outcomes, models)
 
 
+def default_ledger(domain: str, task: str) -> Path:
+    """Where ``evaluate`` records ``task`` on ``domain`` unless told otherwise, and where ``plot`` reads it."""
+    return RUNS_DIR / domain / f"{task}-eval.sqlite"
+
+
 def load_report(ledger: Path, variants: Sequence[str] | None = None, sets: int | None = None) -> EvaluationReport:
     """Aggregate an existing ledger (complete sets only) without running anything."""
     with Ledger(Path(ledger)) as book:
@@ -270,17 +283,17 @@ def load_report(ledger: Path, variants: Sequence[str] | None = None, sets: int |
 
 @validated
 def evaluate(
-    task: str = "pick_place",
+    task: str = DEFAULT_TASK,
     domain: str | None = None,
     variants: Sequence[str] = (INDEPENDENT,),
-    sets: int = 100,
-    episodes_per_set: int = 10,
+    sets: int = DEFAULT_SETS,
+    episodes_per_set: int = DEFAULT_EPISODES_PER_SET,
     seed: int = 0,
     ledger: Path | str | None = None,
     backend: str = "local",
     workers: int | None = None,
     address: str | None = None,
-    budget: int = 50_000,
+    budget: int = DEFAULT_ADAPTATION_BUDGET,
     train_missing: bool = False,
     progress: Progress | None = None,
     *,
@@ -308,8 +321,8 @@ def evaluate(
     library = Library.of(htn.task_domain(task, domain), zoo=zoo)
     plan = _plan(task, chain)
     labels = start_labels(plan)
-    default_ledger = ledger is None
-    ledger = Path("runs") / library.domain.name / f"{task}-eval.sqlite" if default_ledger else Path(ledger)
+    default_ledger_path = ledger is None
+    ledger = default_ledger(library.domain.name, task) if default_ledger_path else Path(ledger)
 
     pairs = None
     models: dict[str, dict] = {}
@@ -322,7 +335,7 @@ def evaluate(
 
     meta = {"domain": library.domain.name, "task": task, "plan": plan, "seed": int(seed), "episodes_per_set": int(episodes_per_set)}
     t0 = time.perf_counter()
-    with Ledger(ledger, meta, create_folder=default_ledger) as book:
+    with Ledger(ledger, meta, create_folder=default_ledger_path) as book:
         tasks = []
         for variant in variants:
             book.check_models(variant, models[variant])

@@ -14,6 +14,7 @@ from typing import Optional
 import typer
 from rich.console import Console
 from rich.table import Table
+from typer.core import TyperCommand
 
 from retread.errors import RetreadError, validated
 from retread.defaults import (
@@ -32,14 +33,69 @@ from retread.defaults import (
     RUNS_DIR,
 )
 
+
+def _listing(names) -> str:
+    """``a, b or c``."""
+    names = list(names)
+    return ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else "".join(names)
+
+
+def _domains() -> str:
+    from retread.domains import domain_names, get_domain
+
+    return _listing(f"{name} ({get_domain(name).summary})" if get_domain(name).summary else name for name in domain_names())
+
+
+def _adapters() -> str:
+    from retread.adaptation.adapters import ADAPTERS
+
+    return _listing(ADAPTERS)
+
+
+def _task_domains() -> str:
+    from retread.planning.htn import task_domain, task_names
+
+    return ", ".join(f"{task}: {task_domain(task)}" for task in task_names())
+
+
+def _estimators() -> str:
+    from retread.composability.oracle import ESTIMATORS
+
+    return _listing(ESTIMATORS)
+
+
+class _Listings(dict):
+    """What the registries hold, by the name an option's help cites it with; each is looked up once, when cited."""
+
+    LISTERS = {"domains": _domains, "task_domains": _task_domains, "adapters": _adapters, "estimators": _estimators}
+
+    def __missing__(self, key: str) -> str:
+        self[key] = self.LISTERS[key]()
+        return self[key]
+
+
+_LISTINGS = _Listings()
+
+
+class RegistryHelp(TyperCommand):
+    """A command whose option helps cite the registries (``{domains}``, ``{adapters}``, ...), filled
+    in when its help is shown and not at import: listing the adapters or estimators imports their layers (scipy,
+    scikit-learn), which running a command that does not need them should not pay for."""
+
+    def format_help(self, ctx, formatter) -> None:
+        for param in self.params:
+            if param.help and "{" in param.help:
+                param.help = param.help.format_map(_LISTINGS)
+        super().format_help(ctx, formatter)
+
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Plan, predict, adapt and execute sequences of trained options.")
 zoo_app = typer.Typer(no_args_is_help=True, help="Inspect the shipped trained options.")
 app.add_typer(zoo_app, name="zoo")
 console = Console()
 
-DomainOpt = typer.Option(DEFAULT_DOMAIN, "--domain", "-d", help="kinova3 (robosuite/MuJoCo, the robot) or kinematic (fast numpy, for tests and demos)")
-TaskDomainOpt = typer.Option(None, "--domain", "-d", help="default: the task's (kinova3, the robot; open_door: kinova3-door, "
-                                                          "its door scene); kinematic: fast numpy, for tests and demos")
+DomainOpt = typer.Option(DEFAULT_DOMAIN, "--domain", "-d", help="{domains}")
+TaskDomainOpt = typer.Option(None, "--domain", "-d", help="{domains}; default: the task's own ({task_domains})")
 
 
 def _pct(x: float) -> str:
@@ -66,13 +122,13 @@ def _prediction_table(prediction) -> Table:
     return table
 
 
-@app.command("predict")
+@app.command("predict", cls=RegistryHelp)
 @validated
 def predict_cmd(
     task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
-    estimator: str = typer.Option(DEFAULT_ESTIMATOR, help="competence, value, coverage, classifier or connected: which one gives the "
-                                                     "verdict; the sequence multiplies value's model under value, else competence's"),
+    estimator: str = typer.Option(DEFAULT_ESTIMATOR, help="{estimators}: which one gives the verdict; the sequence "
+                                                     "multiplies value's model under value, else competence's"),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="overlap at or above which a pair is called composable"),
     seed: int = typer.Option(0),
     as_json: bool = typer.Option(False, "--json", help="print the prediction as JSON"),
@@ -90,7 +146,7 @@ def predict_cmd(
     console.print(f"predicted sequence success ({prediction.pairs[0].used}): {_pct(seq.success)} [{_pct(seq.low)}, {_pct(seq.high)}] (95% bootstrap)")
 
 
-@app.command("run")
+@app.command("run", cls=RegistryHelp)
 @validated
 def run_cmd(
     task: str = typer.Argument(DEFAULT_TASK),
@@ -141,7 +197,7 @@ def run_cmd(
                   f"of {failed} first-pass failures")
 
 
-@app.command("repair")
+@app.command("repair", cls=RegistryHelp)
 @validated
 def repair_cmd(
     task: str = typer.Argument(DEFAULT_TASK),
@@ -174,7 +230,7 @@ def repair_cmd(
     console.print(f"samples: {used} in the repairs the plan uses, {trained} trained now")
 
 
-@app.command("train")
+@app.command("train", cls=RegistryHelp)
 @validated
 def train_cmd(
     option: str,
@@ -204,7 +260,7 @@ def train_cmd(
         console.print(f"published to {entry.path}")
 
 
-@app.command("probe")
+@app.command("probe", cls=RegistryHelp)
 @validated
 def probe_cmd(
     option: str,
@@ -224,12 +280,12 @@ def probe_cmd(
                   f"success {_interval(rate_with_interval(probes.extras['success']))}")
 
 
-@app.command("adapt")
+@app.command("adapt", cls=RegistryHelp)
 @validated
 def adapt_cmd(
     upstream: str,
     downstream: str,
-    method: str = typer.Option(..., help="origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune or rm-suffix-finetune"),
+    method: str = typer.Option(..., help="{adapters}"),
     domain: str = DomainOpt,
     budget: int = typer.Option(DEFAULT_ADAPTATION_BUDGET, help="env steps the retraining may use"),
     seed: int = typer.Option(0),
@@ -263,7 +319,7 @@ def adapt_cmd(
             console.print(f"  {'':6s} with {context_path(rest)} after it: measured {_interval(q['suffix_measured'])}")
 
 
-@app.command("evaluate-option")
+@app.command("evaluate-option", cls=RegistryHelp)
 @validated
 def evaluate_option_cmd(
     option: str,
@@ -284,12 +340,12 @@ def evaluate_option_cmd(
     console.print(f"{option} ({domain}) from its own origin: {_interval(rate_with_interval(outcomes))}")
 
 
-@app.command("evaluate")
+@app.command("evaluate", cls=RegistryHelp)
 @validated
 def evaluate_cmd(
     task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
-    variants: str = typer.Option("independent", help="comma-separated: independent, auto (the plan-level repair `run --method auto` uses, from the zoo) and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune)"),
+    variants: str = typer.Option("independent", help="comma-separated: independent, auto (the plan-level repair `run --method auto` uses, from the zoo) and/or adaptation methods ({adapters})"),
     sets: int = typer.Option(DEFAULT_SETS, help="sets per sequence (the paper: 100)"),
     episodes_per_set: int = typer.Option(DEFAULT_EPISODES_PER_SET, help="episodes per set (the paper: 10)"),
     seed: int = typer.Option(0),
@@ -332,7 +388,7 @@ def evaluate_cmd(
         console.print(f"wrote {report.to_csv(csv_path)}")
 
 
-@app.command("plot")
+@app.command("plot", cls=RegistryHelp)
 @validated
 def plot_cmd(
     kind: str = typer.Argument(..., help="success (Fig. 9), samples (Fig. 10), sets (Figs. 6-8) or calibration"),
@@ -383,9 +439,9 @@ def plot_cmd(
     console.print(f"wrote {path} and {path.with_suffix('.csv')}")
 
 
-@zoo_app.command("list")
+@zoo_app.command("list", cls=RegistryHelp)
 @validated
-def zoo_list_cmd(domain: Optional[str] = typer.Option(None, "--domain", "-d")):
+def zoo_list_cmd(domain: Optional[str] = typer.Option(None, "--domain", "-d", help="{domains} (default: every domain)")):
     """List the trained options in the zoo."""
     from retread.domains import domain_names, get_domain
     from retread.skills.zoo import list_entries

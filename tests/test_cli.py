@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -74,3 +75,28 @@ def test_missing_zoo_names_the_train_command(tmp_path):
     library = Library.of("kinematic", zoo=tmp_path)
     with pytest.raises(RetreadError, match="retread train reach --domain kinematic"):
         library.record("reach")
+
+
+def test_help_names_what_the_registries_hold_and_costs_only_when_shown():
+    """--domain, --method and --variants list the registered domains and adapters; a command that shows no help
+    imports neither the adapters' layers nor the RL stack to list them."""
+    code = (
+        "import sys; from retread.cli import main; main(sys.argv[1:]); "
+        "print([m for m in ('sklearn', 'scipy', 'torch', 'robosuite') if m in sys.modules], file=sys.stderr)"
+    )
+
+    def cli(*argv):
+        done = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
+                              env={**os.environ, "COLUMNS": "1000"})
+        return done.stdout, done.stderr.strip().splitlines()[-1]
+
+    from retread.adaptation.adapters import ADAPTERS
+    from retread.domains import domain_names
+
+    train, loaded = cli("train", "--help")
+    assert all(f"{name} (" in train or f"{name}," in train for name in domain_names()) and loaded == "[]"
+    adapt, _ = cli("adapt", "--help")
+    evaluate, _ = cli("evaluate", "--help")
+    for name in ADAPTERS:
+        assert name in adapt and name in evaluate
+    assert cli("zoo")[1] == "[]"

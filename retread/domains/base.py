@@ -296,6 +296,8 @@ class Domain(ABC):
     name: str
     layout: FeatureLayout
     option_names: tuple[str, ...]
+    #: a few words the CLI's ``--domain`` help gives after the name: what simulates it, what it is for
+    summary: str = ""
 
     @abstractmethod
     def make_simulator(self, seed: int | None = None) -> Simulator: ...

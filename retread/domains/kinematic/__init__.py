@@ -50,6 +50,7 @@ class KinematicDomain(Domain):
     """Reach, grasp, lift, carry, place a cup on a kinematic tabletop."""
 
     name = "kinematic"
+    summary = "fast numpy, for tests and demos"
     layout = LAYOUT
     option_names = OPTION_NAMES
 

@@ -61,6 +61,7 @@ class Kinova3Domain(_Kinova3Scene):
     """Kinova Gen3 arm, green cup, green target; reach -> grasp -> lift -> carry -> place."""
 
     name = "kinova3"
+    summary = "robosuite/MuJoCo, the robot"
     layout = LAYOUT
     option_names = OPTION_NAMES
     _simulator = "retread.domains.kinova3.simulator:Kinova3Simulator"
@@ -108,6 +109,7 @@ class Kinova3DoorDomain(_Kinova3Scene):
     """
 
     name = "kinova3-door"
+    summary = "robosuite/MuJoCo, the robot at a door"
     layout = door_options.LAYOUT
     option_names = door_options.OPTION_NAMES
     _simulator = "retread.domains.kinova3.door_simulator:Kinova3DoorSimulator"

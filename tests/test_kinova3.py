@@ -436,7 +436,7 @@ def test_full_cup_may_tilt_less(domain, sim):
     quat = np.array([np.cos(tilt / 2), np.sin(tilt / 2), 0.0, 0.0])
     for context, tipped in ((-1, False), (0, False), (1, True)):
         sim.new_scene(rng)
-        sim.env.set_context(context)
+        sim.env.set_contents(context)
         f = view(sim.features())
         sim.set_cup_pose([f["cup_pos"][0], f["cup_pos"][1], f["table_z"] + 0.1], quat)
         sim.finish_staging()
@@ -544,13 +544,13 @@ def test_state_carries_controller_and_scene(domain, sim):
     sim.step(np.array([0.3, -0.2, 0.1, 0.05, 0.0, 0.1, 1.0]))
     state = sim.get_state()
     goal, grip = sim.arm_controller.goal_pos.copy(), np.array(sim.gripper_model.current_action).copy()
-    target, context = sim.features()[LAYOUT.slice("target_pos")], sim.context
+    target, context = sim.features()[LAYOUT.slice("target_pos")], sim.contents
     sim.new_scene(rng)
     sim.set_state(state)
     np.testing.assert_array_equal(sim.arm_controller.goal_pos, goal)
     np.testing.assert_array_equal(np.broadcast_to(sim.gripper_model.current_action, (2,)), np.broadcast_to(grip, (2,)))
     np.testing.assert_array_equal(sim.features()[LAYOUT.slice("target_pos")], target)
-    assert sim.context == context and sim.m.body_mass[sim.cup_body] == CUP_MASS[context]
+    assert sim.contents == context and sim.m.body_mass[sim.cup_body] == CUP_MASS[context]
 
 
 def test_set_state_rejects_foreign_states(sim):

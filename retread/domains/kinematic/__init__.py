@@ -16,7 +16,7 @@ import numpy as np
 
 from retread.domains.base import Domain, Stager
 from retread.domains.kinematic.options import (
-    CONTEXT,
+    CONTENTS,
     CUP_TARGET_YAW,
     CUP_X,
     CUP_Z,
@@ -73,7 +73,7 @@ class KinematicDomain(Domain):
         cup_to_target = a[:, CUP_X:CUP_X + 2] - a[:, TARGET_X:TARGET_X + 2]
         return np.column_stack([
             rel_cup, a[:, EE_CUP_YAW], a[:, GRIPPER], a[:, GRASPED], a[:, CUP_Z],
-            cup_to_target, a[:, CUP_TARGET_YAW], a[:, TIPPED], a[:, CONTEXT],
+            cup_to_target, a[:, CUP_TARGET_YAW], a[:, TIPPED], a[:, CONTENTS],
         ])  # fmt: skip
 
     def start_pose(self, option: str, features: FeatureView) -> tuple[np.ndarray, np.ndarray]:

@@ -26,6 +26,9 @@ from retread.domains.kinematic.constants import (
 from retread.skills.features import FeatureLayout, FeatureView
 from retread.skills.option import OptionSpec
 
+#: the feature holding what the cup holds; the zoo's sample sets store their layout with it under this name
+CONTENTS_FEATURE = "context"
+
 LAYOUT = FeatureLayout.of(
     [
         ("ee_pos", 3),
@@ -34,7 +37,7 @@ LAYOUT = FeatureLayout.of(
         ("cup_pos", 3),
         ("cup_quat", 4),
         ("target_pos", 3),
-        ("context", 1),
+        (CONTENTS_FEATURE, 1),  # the cup's contents: -1 empty, 0 none, 1 full
         ("grasped", 1),
         ("table_z", 1),
         ("cup_target_yaw", 1),
@@ -54,7 +57,7 @@ GRASPED = LAYOUT.slice("grasped").start
 CUP_TARGET_YAW = LAYOUT.slice("cup_target_yaw").start
 EE_CUP_YAW = LAYOUT.slice("ee_cup_yaw").start
 TIPPED = LAYOUT.slice("tipped").start
-CONTEXT = LAYOUT.slice("context").start
+CONTENTS = LAYOUT.slice(CONTENTS_FEATURE).start
 
 OPTION_NAMES = ("reach", "grasp", "lift", "carry", "place")
 

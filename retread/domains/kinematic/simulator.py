@@ -25,7 +25,7 @@ World (metres, radians; table top at z = 0, table x, y in [-0.4, 0.4])
   cup's rim, which also knocks the cup over; ``cup_tipped``; ``cup_off_table``
   - the cup's x or y is beyond the table edge (|x| or |y| > 0.4). Collision is
   sticky for the rest of the scene.
-* ``context`` in {-1 empty, 0 none, 1 full}: the cup's content, drawn per
+* ``contents`` in {-1 empty, 0 none, 1 full}: what the cup holds, drawn per
   scene. It is in the observation and the features so that policies and sets
   can be conditioned on it, but it has no physical effect.
 
@@ -76,7 +76,7 @@ OBS_NAMES = (
     "target_x", "target_y",
     "cup-target_x", "cup-target_y", "cup-target_z",
     "sin_2(psi_c-psi_t)", "cos_2(psi_c-psi_t)", "sin_2psi_t", "cos_2psi_t",
-    "held", "tipped", "context",
+    "held", "tipped", "contents",
 )  # fmt: skip
 OBS = {name: i for i, name in enumerate(OBS_NAMES)}
 
@@ -90,7 +90,7 @@ def _obs_bounds():
     low = np.empty(len(OBS_NAMES), dtype=np.float32)
     high = np.empty(len(OBS_NAMES), dtype=np.float32)
     for i, name in enumerate(OBS_NAMES):
-        if name.startswith(("sin", "cos")) or name == "context":
+        if name.startswith(("sin", "cos")) or name == "contents":
             low[i], high[i] = -1.0, 1.0
         elif name in ("gripper", "held", "tipped"):
             low[i], high[i] = 0.0, 1.0
@@ -107,7 +107,7 @@ STATE_FIELDS = (
     "px", "py", "pz", "psi", "g",
     "cx", "cy", "cz", "psic", "tipped", "held",
     "olx", "oly", "oz", "dpsi",
-    "tx", "ty", "psit", "context", "collided",
+    "tx", "ty", "psit", "contents", "collided",
 )  # fmt: skip
 _HEADER = 3  # magic, version, payload length
 
@@ -144,7 +144,7 @@ class KinematicSimulator(Simulator):
             tx, ty = (TARGET_HALF * (2.0 * v - 1.0) for v in rng.random(2).tolist())
         psic, psit = PI * (2.0 * u[4] - 1.0), PI * (2.0 * u[5] - 1.0)
         self.tx, self.ty, self.psit = tx, ty, psit
-        self.context = float(min(int(3.0 * u[6]), 2) - 1)  # -1 empty, 0 none, 1 full
+        self.contents = float(min(int(3.0 * u[6]), 2) - 1)  # -1 empty, 0 none, 1 full
         self.set_cup_on_table(cx, cy, psic)
         self.set_gripper(*DEFAULT_GRIPPER, 0.0, 1.0)
 
@@ -259,7 +259,7 @@ class KinematicSimulator(Simulator):
                 tx, ty,
                 REL_SCALE * (cx - tx), REL_SCALE * (cy - ty), REL_SCALE * cz,
                 math.sin(e), math.cos(e), math.sin(2.0 * psit), math.cos(2.0 * psit),
-                1.0 if self.held else 0.0, 1.0 if self.tipped else 0.0, self.context,
+                1.0 if self.held else 0.0, 1.0 if self.tipped else 0.0, self.contents,
             ],
             dtype=np.float32,
         )  # fmt: skip
@@ -282,7 +282,7 @@ class KinematicSimulator(Simulator):
                 self.cx, self.cy, self.cz,
                 *cup_q,
                 self.tx, self.ty, TABLE_Z,
-                self.context,
+                self.contents,
                 1.0 if self.held else 0.0,
                 TABLE_Z,
                 abs(e - PI * math.floor(e / PI + 0.5)),

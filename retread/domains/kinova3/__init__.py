@@ -23,7 +23,7 @@ import numpy as np
 
 from retread.domains.base import Domain, Stager
 from retread.domains.kinova3 import door_options
-from retread.domains.kinova3.options import LAYOUT, OPTION_NAMES, SPECS, cup_axis_cos
+from retread.domains.kinova3.options import CONTENTS_FEATURE, LAYOUT, OPTION_NAMES, SPECS, cup_axis_cos
 from retread.domains.kinova3.options import facts as _facts
 from retread.errors import choose
 from retread.skills.option import OptionSpec
@@ -74,7 +74,7 @@ class Kinova3Domain(_Kinova3Scene):
         return _facts(features)
 
     def oracle_embedding(self, features) -> np.ndarray:
-        """Gripper relative to the cup, cup relative to target and table, hand orientation, grip state, cup tilt.
+        """Gripper relative to the cup, cup relative to target and table, hand orientation, grip state, cup tilt and contents.
 
         Tilt is cos(cup axis, up), not a quaternion component: the cup's w also changes with
         yaw, which place does not care about, so it would blur tilted starts with yawed ones.
@@ -83,7 +83,7 @@ class Kinova3Domain(_Kinova3Scene):
         table_z = np.atleast_1d(features["table_z"])
         return np.column_stack([
             *hand_embedding(features, "cup_pos"), cup[:, 2] - table_z, (cup - target)[:, :2],
-            np.atleast_1d(cup_axis_cos(features)), np.atleast_1d(features["context"]),
+            np.atleast_1d(cup_axis_cos(features)), np.atleast_1d(features[CONTENTS_FEATURE]),
         ])  # fmt: skip
 
     def start_pose(self, option: str, features) -> tuple[np.ndarray, np.ndarray]:

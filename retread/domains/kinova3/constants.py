@@ -20,8 +20,8 @@ CUP_HALF_HEIGHT = 0.045  # the cup is 9 cm tall; cup_pos is its centre
 TARGET_RADIUS = 0.045
 TARGET_HALF_HEIGHT = 0.001
 
-#: cup context (paper V.A): -1 empty, 0 none, 1 full
-CONTEXTS = (-1, 0, 1)
+#: what the cup holds (the paper's "context", V.A): -1 empty, 0 none, 1 full
+CUP_CONTENTS = (-1, 0, 1)
 CUP_MASS = {-1: 0.10, 0: 0.15, 1: 0.30}
 #: tilt of the cup axis from vertical that counts as "tipped" (a full cup spills sooner)
 TIPPED_DEG = {-1: 60.0, 0: 60.0, 1: 45.0}

@@ -7,13 +7,13 @@ frame, the lever's pivot, the table -- is a collision.
 
 Observation: the cup scene's layout with the lever's grasp point in the cup's
 place, the lever's pivot in the target's, and the hinge angle in the cup
-context's (0 for a shut door, as the cup's "none"), so a policy of the cup
+contents' (0 for a shut door, as the cup's "none"), so a policy of the cup
 scene runs here unchanged and its object-relative inputs mean the same: grip
 site to the object it grasps, the object to the point it is steered about.
 
 State: the cup scene's, with the door's pose in the model (root body
 ``body_pos``/``body_quat``, written at every reset) in place of the cup
-context and target.
+contents and target.
 """
 
 from __future__ import annotations

@@ -33,6 +33,9 @@ from retread.domains.kinova3.constants import (
 from retread.skills.features import FeatureLayout, FeatureView
 from retread.skills.option import OptionSpec
 
+#: the feature holding what the cup holds; the zoo's sample sets store their layout with it under this name
+CONTENTS_FEATURE = "context"
+
 LAYOUT = FeatureLayout.of(
     [
         ("ee_pos", 3),
@@ -41,7 +44,7 @@ LAYOUT = FeatureLayout.of(
         ("cup_pos", 3),  # cup centre
         ("cup_quat", 4),  # (w, x, y, z)
         ("target_pos", 3),  # centre of the target marker (on the table top)
-        ("context", 1),  # -1 empty, 0 none, 1 full
+        (CONTENTS_FEATURE, 1),  # the cup's contents: -1 empty, 0 none, 1 full
         ("grasped", 1),  # 1.0 if both finger pads touch the cup (robosuite's grasp check)
         ("table_z", 1),  # table top height
     ]

@@ -19,7 +19,7 @@ import numpy as np
 
 from retread.domains.kinova3 import _quiet  # noqa: F401  (before robosuite)
 from retread.domains.kinova3.constants import (
-    CONTEXTS,
+    CUP_CONTENTS,
     CONTROL_FREQ,
     CUP_HALF_HEIGHT,
     CUP_MASS,
@@ -210,12 +210,12 @@ class Kinova3TableEnv(ManipulationEnv):
 class Kinova3CupEnv(Kinova3TableEnv):
     """The table scene with a green cup and a green target marker.
 
-    ``context`` (-1 empty, 0 none, 1 full) is drawn per reset from :attr:`rng`
+    ``contents`` (-1 empty, 0 none, 1 full) is drawn per reset from :attr:`rng`
     and sets the cup mass.
     """
 
     def __init__(self, *args, **kwargs):
-        self.context = 0
+        self.contents = 0
         self._cup_unit_inertia = None
         self.cup = None
         self.target = None
@@ -261,17 +261,17 @@ class Kinova3CupEnv(Kinova3TableEnv):
 
     # --- reset ---------------------------------------------------------------
 
-    def set_context(self, context: int) -> None:
-        """Cup context (-1 empty, 0 none, 1 full); a full cup is heavier."""
-        context = int(context)
-        if context not in CUP_MASS:
-            raise ValueError(f"cup context must be one of {CONTEXTS}, got {context}")
-        self.context = context
+    def set_contents(self, contents: int) -> None:
+        """What the cup holds (-1 empty, 0 none, 1 full); a full cup is heavier."""
+        contents = int(contents)
+        if contents not in CUP_MASS:
+            raise ValueError(f"cup contents must be one of {CUP_CONTENTS}, got {contents}")
+        self.contents = contents
         model = self.sim.model
         if getattr(self, "_cup_unit_inertia", None) is None:  # inertia per kg of the cylinder, from the model
             self._cup_unit_inertia = model.body_inertia[self.cup_body_id] / model.body_mass[self.cup_body_id]
-        model.body_mass[self.cup_body_id] = CUP_MASS[context]
-        model.body_inertia[self.cup_body_id] = self._cup_unit_inertia * CUP_MASS[context]
+        model.body_mass[self.cup_body_id] = CUP_MASS[contents]
+        model.body_inertia[self.cup_body_id] = self._cup_unit_inertia * CUP_MASS[contents]
 
     def set_target(self, pos) -> None:
         self.sim.model.body_pos[self.target_body_id] = np.asarray(pos, dtype=np.float64)
@@ -288,4 +288,4 @@ class Kinova3CupEnv(Kinova3TableEnv):
         target = np.array(target_pos, dtype=np.float64)
         target[2] = self.table_offset[2] + TARGET_HALF_HEIGHT
         self.set_target(target)
-        self.set_context(CONTEXTS[int(self.rng.integers(len(CONTEXTS)))])
+        self.set_contents(CUP_CONTENTS[int(self.rng.integers(len(CUP_CONTENTS)))])

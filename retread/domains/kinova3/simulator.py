@@ -31,7 +31,7 @@ import numpy as np
 from retread.domains.base import Simulator
 from retread.domains.kinova3 import _quiet  # noqa: F401  (before robosuite)
 from retread.domains.kinova3.constants import (
-    CONTEXTS,
+    CUP_CONTENTS,
     EE_DOWN_QUAT,
     FINGER_CLOSED_Q,
     FINGER_OPEN_Q,
@@ -89,7 +89,7 @@ class Kinova3Base(Simulator):
 
     Observation (the same layout in every scene, so one policy runs in any of them): arm joint sin/cos,
     joint vel, ee pos, ee quat (wxyz), finger qpos, finger qvel, table top xyz, the scene's *target*,
-    *object* and *context* (cup scene: target marker, cup, cup context -- paper V.A), then, as robosuite's
+    *object* and *contents* (cup scene: target marker, cup, what the cup holds -- paper V.A), then, as robosuite's
     own tasks do (gripper_to_cube_pos), the relative vectors every option steers by: grip site to object,
     object to target, in decimetres (REL_SCALE) so they span about the same range as the rest.
 
@@ -189,7 +189,7 @@ class Kinova3Base(Simulator):
     # --- Simulator API ---------------------------------------------------------
 
     def new_scene(self, rng: np.random.Generator) -> None:
-        """Robosuite reset with placements, initial-joint noise and cup context all drawn from ``rng``."""
+        """Robosuite reset with placements, initial-joint noise and the cup's contents all drawn from ``rng``."""
         self.env.rng = rng
         self.env.reset()
         self._after_change()
@@ -251,7 +251,7 @@ class Kinova3Base(Simulator):
             )
             collision = bool(((robot1 | robot2) & ~allowed).any())
 
-        features, violations, (target, obj, context) = self._scene_features(ee_pos, ee_quat, opening, grasped, table)
+        features, violations, (target, obj, contents) = self._scene_features(ee_pos, ee_quat, opening, grasped, table)
         if collision:
             violations = ["collision", *violations]
         q = d.qpos[self.arm_qpos]
@@ -267,7 +267,7 @@ class Kinova3Base(Simulator):
                 table,
                 target,
                 obj,
-                (context,),
+                (contents,),
                 REL_SCALE * (ee_pos - obj),
                 REL_SCALE * (obj - target),
             ]
@@ -277,7 +277,7 @@ class Kinova3Base(Simulator):
         self._dirty = False
 
     def _scene_features(self, ee_pos, ee_quat, opening, grasped, table) -> tuple[np.ndarray, list[str], tuple]:
-        """(features in :attr:`layout`, the scene's own violations, (target, object, context) for the observation)."""
+        """(features in :attr:`layout`, the scene's own violations, (target, object, contents) for the observation)."""
         raise NotImplementedError
 
     def contacts(self) -> list[tuple[str, str, float]]:
@@ -495,7 +495,7 @@ class Kinova3Simulator(Kinova3Base):
 
     env_class = Kinova3CupEnv
     layout = LAYOUT
-    scene_state_size = 4  # cup context, target marker position
+    scene_state_size = 4  # cup contents, target marker position
 
     def _setup_scene(self) -> None:
         env = self.env
@@ -504,11 +504,11 @@ class Kinova3Simulator(Kinova3Base):
         self.cup_qpos = np.arange(env.cup_qpos_addr[0], env.cup_qpos_addr[1])
         self.cup_qvel = np.arange(env.cup_qvel_addr[0], env.cup_qvel_addr[1])
         self.object_geoms = np.array([self.geom_id(n) for n in env.cup.contact_geoms], dtype=np.intp)
-        self._tipped_cos = {c: float(np.cos(np.radians(TIPPED_DEG[c]))) for c in CONTEXTS}
+        self._tipped_cos = {c: float(np.cos(np.radians(TIPPED_DEG[c]))) for c in CUP_CONTENTS}
 
     @property
-    def context(self) -> int:
-        return int(self.env.context)
+    def contents(self) -> int:
+        return int(self.env.contents)
 
     def _scene_features(self, ee_pos, ee_quat, opening, grasped, table):
         d = self.d
@@ -517,7 +517,7 @@ class Kinova3Simulator(Kinova3Base):
         if cup_quat[0] < 0:
             cup_quat = -cup_quat
         target = d.xpos[self.target_body]
-        context = float(self.env.context)
+        contents = float(self.env.contents)
         features = np.empty(LAYOUT.size)
         features[0:3] = ee_pos
         features[3:7] = ee_quat
@@ -525,31 +525,31 @@ class Kinova3Simulator(Kinova3Base):
         features[8:11] = cup_pos
         features[11:15] = cup_quat
         features[15:18] = target
-        features[18] = context
+        features[18] = contents
         features[19] = 1.0 if grasped else 0.0
         features[20] = table[2]
 
         violations = []
-        if cup_axis_cos(LAYOUT.view(features)) < self._tipped_cos[int(context)]:
+        if cup_axis_cos(LAYOUT.view(features)) < self._tipped_cos[int(contents)]:
             violations.append("cup_tipped")
         dx = abs(cup_pos[0] - table[0]) - TABLE_HALF_X
         dy = abs(cup_pos[1] - table[1]) - TABLE_HALF_Y
         if dx > OFF_TABLE_MARGIN or dy > OFF_TABLE_MARGIN or cup_pos[2] < table[2]:
             violations.append("cup_off_table")
-        return features, violations, (target, cup_pos, context)
+        return features, violations, (target, cup_pos, contents)
 
     def robosuite_grasp(self) -> bool:
         """Robosuite's own grasp check (slower; :meth:`features` computes the same from the contact arrays)."""
         return bool(self.env._check_grasp(gripper=self.gripper_model, object_geoms=self.env.cup))
 
     def _scene_state(self) -> np.ndarray:
-        return np.concatenate([[float(self.env.context)], self.m.body_pos[self.target_body]])
+        return np.concatenate([[float(self.env.contents)], self.m.body_pos[self.target_body]])
 
     def _set_scene_state(self, values: np.ndarray) -> None:
-        context = int(values[0])
-        if context not in CONTEXTS:
-            raise ValueError(f"Kinova3 state has cup context {values[0]!r}, expected one of {CONTEXTS}")
-        self.env.set_context(context)
+        contents = int(values[0])
+        if contents not in CUP_CONTENTS:
+            raise ValueError(f"Kinova3 state has cup contents {values[0]!r}, expected one of {CUP_CONTENTS}")
+        self.env.set_contents(contents)
         self.env.set_target(values[1:4])
 
     def set_cup_pose(self, pos, quat) -> None:

@@ -129,11 +129,11 @@ def calibrated_grasp(sim: Kinova3Base, what: str, measure: Callable[[], dict]) -
 
 
 def held_grasp(sim: Kinova3Simulator) -> dict:
-    """Finger angles and cup offset (grip-site frame) of a real top-down grasp of the cup, cup context "none",
+    """Finger angles and cup offset (grip-site frame) of a real top-down grasp of the cup, cup contents "none",
     at the table centre (:func:`calibrated_grasp`)."""
 
     def measure():
-        sim.env.set_context(0)
+        sim.env.set_contents(0)
         table_z = table_top_z(sim)
         cup_pos = np.array([*(TABLE_OFFSET[:2]), table_z + CUP_HALF_HEIGHT + 1e-4])
         sim.set_cup_pose(cup_pos, (1.0, 0.0, 0.0, 0.0))

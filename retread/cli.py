@@ -290,7 +290,7 @@ def adapt_cmd(
     budget: int = typer.Option(DEFAULT_ADAPTATION_BUDGET, help="env steps the retraining may use"),
     seed: int = typer.Option(0),
     upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from (origin methods)"),
-    after: Optional[str] = typer.Option(None, help="the options (or adapted entries) run before UPSTREAM in the plan, "
+    after: Optional[str] = typer.Option(None, help="the plan context: the options (or adapted entries) run before UPSTREAM in the plan, "
                                                    "comma-separated, e.g. reach,grasp,lift: the adapter trains from where "
                                                    "the plan really leaves them"),
     then: Optional[str] = typer.Option(None, help="the options (or adapted entries) run after DOWNSTREAM in the plan, "

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import retread.adaptation.adapters as adapters_module
-from retread.adaptation.adapters import ADAPTERS, AdaptContext, get_adapter, pair_label, parse_context
+from retread.adaptation.adapters import ADAPTERS, PairToAdapt, get_adapter, pair_label, parse_context
 from retread.adaptation.goals import centroid_goal, density_goal, median_goal
 from retread.adaptation.library import Library
 from retread.adaptation.selection import PlanModel, cached_in_plan, plan_context, repair, repair_plan
@@ -125,7 +125,7 @@ def test_a_longer_context_is_rolled_out_and_a_downstream_method_trains_from_wher
     assert again.cached and again.variant == adapted.variant
     # a resume reuses the saved states only if the same policies made them
     run_dir = Path(f"runs/{DOMAIN}/{adapted.variant}-seed0")
-    ctx = AdaptContext(library, library.record("carry"), library.record("place"), 0, context=context)
+    ctx = PairToAdapt(library, library.record("carry"), library.record("place"), 0, context=context)
     said = []
     assert np.array_equal(ctx.start_pools(run_dir, "downstream", 3, log=said.append).upstream_ends, carry_ends) and not said
     with np.load(run_dir / "start_pools.npz") as pools:

@@ -151,7 +151,10 @@ class StartPools:
 
 
 @dataclass
-class AdaptContext:
+class PairToAdapt:
+    """The pair an adapter works on, as :meth:`Adapter.prepare` and :meth:`Adapter.job` receive it: both options'
+    records, the plan context run before it and the options ``then`` after it, and what ``prepare`` rolls out."""
+
     library: Library
     upstream: OptionRecord
     downstream: OptionRecord
@@ -277,15 +280,15 @@ class Adapter(ABC):
     plans_ahead = False  # True: trained against the options after the downstream too (``then``)
 
     @abstractmethod
-    def job(self, ctx: AdaptContext) -> TrainingJob:
+    def job(self, pair: PairToAdapt) -> TrainingJob:
         """The training job that produces the adapted option."""
 
     def describe(self) -> str:
         return (self.__doc__ or self.name).strip().splitlines()[0]
 
-    def prepare(self, ctx: AdaptContext, run_dir: Path, episodes: int, log=print) -> None:
+    def prepare(self, pair: PairToAdapt, run_dir: Path, episodes: int, log=print) -> None:
         """Roll out (or read back) what the run measures and trains from, before either."""
-        ctx.pools = ctx.start_pools(run_dir, self.retrains, episodes, log)
+        pair.pools = pair.start_pools(run_dir, self.retrains, episodes, log)
 
     def variant(self, upstream: str, downstream: str, upstream_variant: str | None = None,
                 context: Context | None = None, then: Context | None = None) -> str:
@@ -311,9 +314,9 @@ class Adapter(ABC):
         that plan ahead); ``force`` publishes even a run that measures below the zoo entry it replaces."""
         domain = library.domain
         self.check_chain(upstream_variant, then)
-        ctx = AdaptContext(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
+        pair = PairToAdapt(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
                            library.oracle(seed=seed), upstream_variant, context, then=then)
-        check_adjacent(ctx)
+        check_adjacent(pair)
         retrained = self.retrained(upstream, downstream)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)
         minimum = int(config.algo_kwargs.get("learning_starts", 100)) + config.eval_every
@@ -327,19 +330,19 @@ class Adapter(ABC):
         if cached is not None:
             m = cached.manifest
             # measured success is the manifest's; the prediction is today's oracle's (the one recorded may predate it)
-            before, after = ({**m[when], **self._pair_quality(ctx, library, upstream, downstream, v, None, seed)}
+            before, after = ({**m[when], **self._pair_quality(pair, library, upstream, downstream, v, None, seed)}
                              for when, v in (("before", None), ("after", variant)))
             return Adaptation(self.name, upstream, downstream, m["option"], variant, m["steps"], m["converged"], m["curve"],
                               before, after, cached, cached=True, note="reused from the zoo",
                               upstream_variant=upstream_variant, context=context, then=then)
         run_dir = default_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
-            self.prepare(ctx, run_dir, min(config.result_episodes, CONTEXT_ROLLOUTS), log)
-            before = self._pair_quality(ctx, library, upstream, downstream, None, measure_episodes, seed)
+            self.prepare(pair, run_dir, min(config.result_episodes, CONTEXT_ROLLOUTS), log)
+            before = self._pair_quality(pair, library, upstream, downstream, None, measure_episodes, seed)
             log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
             result = TrainResult.from_run(run_dir)
             if result is None or not (result.converged or result.steps >= budget):  # else: finished, not yet published
-                result = train(self.job(ctx), config, run_dir, resume=has_checkpoint(run_dir), progress=progress, log=log)
+                result = train(self.job(pair), config, run_dir, resume=has_checkpoint(run_dir), progress=progress, log=log)
             entry = publish(run_dir, adapted_dir(library.root, variant, result.converged), {
                 "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
                 "upstream_variant": upstream_variant, "context": [list(c) for c in context] if context else None,
@@ -350,7 +353,7 @@ class Adapter(ABC):
             earlier = adapted_dir(library.root, variant, not result.converged)  # published there before this resume
             if earlier.exists():
                 shutil.rmtree(earlier)
-            after = self._pair_quality(ctx, library, upstream, downstream, variant, measure_episodes, seed)
+            after = self._pair_quality(pair, library, upstream, downstream, variant, measure_episodes, seed)
             write_json_atomic(entry.path / "manifest.json", entry.manifest | {"before": before, "after": after})
         entry = read_entry(entry.path)
         note = "" if result.converged else "did not converge within the budget: kept as a partial policy, marked converged=false, never used as converged"
@@ -401,28 +404,28 @@ class Adapter(ABC):
         entry = self.cached(library, upstream, downstream, upstream_variant, context, then)
         return entry if entry is not None and final(entry, budget) else None
 
-    def _pair_quality(self, ctx: AdaptContext, library: Library, upstream: str, downstream: str, variant: str | None,
+    def _pair_quality(self, pair: PairToAdapt, library: Library, upstream: str, downstream: str, variant: str | None,
                       episodes: int | None, seed: int) -> dict:
         """Predicted (and, unless ``episodes`` is None, measured) success of the pair, as the plan runs it."""
-        (_, up_variant), (_, down_variant) = pair_options(upstream, downstream, ctx.upstream_variant,
+        (_, up_variant), (_, down_variant) = pair_options(upstream, downstream, pair.upstream_variant,
                                                           self.retrained(upstream, downstream) if variant else None, variant)
         up_record, down_record = library.record(upstream, up_variant), library.record(downstream, down_variant)
-        pair = ctx.oracle.pair(up_record, down_record)
-        quality = {"predicted": pair.predicted_success, "verdict": pair.verdict}
-        if ctx.context is not None:  # the pair as the plan runs it: the upstream starts from the context's ends
-            before = ctx.context_records
-            prefix = ctx.oracle.sequence([*before, up_record, down_record]).prefix_success
+        predicted = pair.oracle.pair(up_record, down_record)
+        quality = {"predicted": predicted.predicted_success, "verdict": predicted.verdict}
+        if pair.context is not None:  # the pair as the plan runs it: the upstream starts from the context's ends
+            before = pair.context_records
+            prefix = pair.oracle.sequence([*before, up_record, down_record]).prefix_success
             quality["predicted"] = prefix[-1] / max(prefix[len(before) - 1], 1e-9)
         if episodes is None:
             return quality
-        if ctx.context is not None:
-            start = ctx.upstream_start
+        if pair.context is not None:
+            start = pair.upstream_start
         else:  # an adapted upstream this pair chains from starts where it was trained to; a retrained one at its origin
-            start = trained_start(up_record, up_variant) if up_variant == ctx.upstream_variant else None
+            start = trained_start(up_record, up_variant) if up_variant == pair.upstream_variant else None
         measured = measure_pair(library, (upstream, up_variant), (downstream, down_variant), episodes, seed + 777, start)
-        if ctx.then:  # what a method that plans ahead is trained for: the pair and every option after it
+        if pair.then:  # what a method that plans ahead is trained for: the pair and every option after it
             quality["suffix_measured"] = measure_pair(library, (upstream, up_variant), (downstream, down_variant),
-                                                      episodes, seed + 777, start, ctx.then)
+                                                      episodes, seed + 777, start, pair.then)
         return quality | {"measured": measured}
 
 
@@ -462,15 +465,15 @@ def measure_pair(library: Library, upstream: tuple[str, str | None], downstream:
     return rate_with_interval([c.success for c in measure_chain(library.domain, options, episodes, seed, start)])
 
 
-def check_adjacent(ctx: AdaptContext) -> None:
+def check_adjacent(pair: PairToAdapt) -> None:
     """A pair is adjacent when the upstream's real end states satisfy the downstream's INIT (connected);
     so is each option of the context and the next, and of the options run after it."""
-    chain = [*ctx.context_records, ctx.upstream, ctx.downstream, *(ctx.library.record(*c) for c in ctx.then or ())]
+    chain = [*pair.context_records, pair.upstream, pair.downstream, *(pair.library.record(*c) for c in pair.then or ())]
     for upstream, downstream in zip(chain, chain[1:]):
         ends = upstream.successful_ends()
         if len(ends) == 0:
             raise RetreadError(f"{upstream.name} never succeeded in its recorded result set; retrain it before adapting")
-        connected = ctx.oracle.connected(ends.view(), downstream)
+        connected = pair.oracle.connected(ends.view(), downstream)
         if connected < 0.9:
             raise RetreadError(
                 f"{upstream.name} and {downstream.name} are not adjacent in any plan: only {connected:.0%} of "
@@ -483,8 +486,8 @@ class OriginAdapter(Adapter):
 
     name, retrains = "origin", "downstream"
 
-    def job(self, ctx):
-        return option_job(ctx.domain, ctx.downstream.name, start=ctx.upstream_ends)
+    def job(self, pair):
+        return option_job(pair.domain, pair.downstream.name, start=pair.upstream_ends)
 
 
 class OriginFinetuneAdapter(Adapter):
@@ -492,10 +495,10 @@ class OriginFinetuneAdapter(Adapter):
 
     name, retrains, warm_starts = "origin-finetune", "downstream", True
 
-    def job(self, ctx):
-        start = Mixture([(ctx.upstream_ends, 0.5), (OwnOrigin(), 0.5)])
-        return option_job(ctx.domain, ctx.downstream.name, start=start,
-                          warm_start=ctx.library.entry(ctx.downstream.name).path / "model.zip")
+    def job(self, pair):
+        start = Mixture([(pair.upstream_ends, 0.5), (OwnOrigin(), 0.5)])
+        return option_job(pair.domain, pair.downstream.name, start=start,
+                          warm_start=pair.library.entry(pair.downstream.name).path / "model.zip")
 
 
 class GoalSampleAdapter(Adapter):
@@ -511,16 +514,16 @@ class GoalSampleAdapter(Adapter):
                 "rm-median": "RM-Median (paper abstract): upstream retrained to end at the medoid of O_j",
                 "rm-density": "RM-Density (paper): upstream retrained to end at the O_j sample with the most neighbours"}[self.name]
 
-    def goal(self, ctx):
-        pos, quat = ctx.domain.start_pose(ctx.downstream.name, ctx.downstream.origin.view())
+    def goal(self, pair):
+        pos, quat = pair.domain.start_pose(pair.downstream.name, pair.downstream.origin.view())
         i = GOALS[self.name](np.asarray(pos), np.asarray(quat))
         return pos[i], quat[i]
 
-    def job(self, ctx):
-        goal_pos, goal_quat = self.goal(ctx)
-        pose = lambda f, _d=ctx.domain, _o=ctx.downstream.name: _d.start_pose(_o, f)  # noqa: E731
-        task = GoalPoseTask(ctx.upstream.spec, pose, goal_pos, goal_quat)
-        return option_job(ctx.domain, ctx.upstream.name, task=task, start=ctx.upstream_start)
+    def job(self, pair):
+        goal_pos, goal_quat = self.goal(pair)
+        pose = lambda f, _d=pair.domain, _o=pair.downstream.name: _d.start_pose(_o, f)  # noqa: E731
+        task = GoalPoseTask(pair.upstream.spec, pose, goal_pos, goal_quat)
+        return option_job(pair.domain, pair.upstream.name, task=task, start=pair.upstream_start)
 
 
 class SupportAdapter(Adapter):
@@ -528,22 +531,22 @@ class SupportAdapter(Adapter):
 
     name, retrains = "rm-support", "upstream"
 
-    def job(self, ctx):
-        down = ctx.downstream
-        competence = ctx.oracle.competence(down)
-        good = down.origin.subset(competence.predict(ctx.domain.oracle_embedding(down.origin.view())) >= SUPPORTED)
+    def job(self, pair):
+        down = pair.downstream
+        competence = pair.oracle.competence(down)
+        good = down.origin.subset(competence.predict(pair.domain.oracle_embedding(down.origin.view())) >= SUPPORTED)
         if len(good) == 0:
             raise RetreadError(f"{down.name}'s competence model predicts success nowhere in its origin set; retrain it first")
-        return self.support_job(ctx, competence, good.view(), SUPPORTED)
+        return self.support_job(pair, competence, good.view(), SUPPORTED)
 
-    def support_job(self, ctx: AdaptContext, model, good: FeatureView, bar: float) -> TrainingJob:
+    def support_job(self, pair: PairToAdapt, model, good: FeatureView, bar: float) -> TrainingJob:
         """Train the upstream to end where ``model`` (a competence model's ``predict``) is at least ``bar``, shaped
         towards the downstream starts ``good`` where it is."""
-        pos, quat = ctx.domain.start_pose(ctx.downstream.name, good)
-        pose = lambda f, _d=ctx.domain, _o=ctx.downstream.name: _d.start_pose(_o, f)  # noqa: E731
-        task = SupportTask(ctx.upstream.spec, pose, ctx.domain.oracle_embedding, model, pos, quat, min_competence=bar)
-        warm_start = ctx.library.entry(ctx.upstream.name).path / "model.zip" if self.warm_starts else None
-        return option_job(ctx.domain, ctx.upstream.name, task=task, warm_start=warm_start, start=ctx.upstream_start)
+        pos, quat = pair.domain.start_pose(pair.downstream.name, good)
+        pose = lambda f, _d=pair.domain, _o=pair.downstream.name: _d.start_pose(_o, f)  # noqa: E731
+        task = SupportTask(pair.upstream.spec, pose, pair.domain.oracle_embedding, model, pos, quat, min_competence=bar)
+        warm_start = pair.library.entry(pair.upstream.name).path / "model.zip" if self.warm_starts else None
+        return option_job(pair.domain, pair.upstream.name, task=task, warm_start=warm_start, start=pair.upstream_start)
 
 
 class SupportFinetuneAdapter(SupportAdapter):
@@ -560,23 +563,23 @@ class SuffixFinetuneAdapter(SupportFinetuneAdapter):
     # leaves them, in the plan's context (T-STAR's discriminator, Sequential Dexterity's backward fine-tuning).
     name, plans_ahead = "rm-suffix-finetune", True
 
-    def prepare(self, ctx, run_dir, episodes, log=print):
-        super().prepare(ctx, run_dir, episodes, log)
-        feasibility, starts = ctx.suffix_feasibility(run_dir, episodes, log)
-        scores = feasibility.predict(ctx.domain.oracle_embedding(starts))
+    def prepare(self, pair, run_dir, episodes, log=print):
+        super().prepare(pair, run_dir, episodes, log)
+        feasibility, starts = pair.suffix_feasibility(run_dir, episodes, log)
+        scores = feasibility.predict(pair.domain.oracle_embedding(starts))
         # the bar: SUPPORTED where the plan reaches it, else the best tenth of where the upstream ends now (a broken
         # later pair caps the whole suffix; ending where it does best is still the upstream's share of the repair)
         bar = min(SUPPORTED, float(np.quantile(scores, 1 - BEST_SHARE)))
         if feasibility.rate >= bar < SUPPORTED:  # F_k is flat, and low
             raise RetreadError(f"the rest of the plan succeeds about as often ({feasibility.rate:.0%}) from wherever "
-                               f"{ctx.upstream.name} leaves {ctx.downstream.name}: ending elsewhere would not help; "
+                               f"{pair.upstream.name} leaves {pair.downstream.name}: ending elsewhere would not help; "
                                "repair a later pair first")
-        log(f"  {ctx.upstream.name} is trained to end where F_{ctx.downstream.name} >= {bar:.2f} "
-            f"({np.mean(scores >= bar):.0%} of the plan's starts of {ctx.downstream.name})")
-        ctx.suffix = (feasibility, starts.layout.view(starts.array[scores >= bar]), bar)
+        log(f"  {pair.upstream.name} is trained to end where F_{pair.downstream.name} >= {bar:.2f} "
+            f"({np.mean(scores >= bar):.0%} of the plan's starts of {pair.downstream.name})")
+        pair.suffix = (feasibility, starts.layout.view(starts.array[scores >= bar]), bar)
 
-    def job(self, ctx):
-        return self.support_job(ctx, *ctx.suffix)
+    def job(self, pair):
+        return self.support_job(pair, *pair.suffix)
 
 
 ADAPTERS: dict[str, Adapter] = {

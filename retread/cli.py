@@ -345,7 +345,7 @@ def evaluate_option_cmd(
 def evaluate_cmd(
     task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
-    variants: str = typer.Option("independent", help="comma-separated: independent, auto (the plan-level repair `run --method auto` uses, from the zoo) and/or adaptation methods ({adapters})"),
+    variants: str = typer.Option("independent", help="the methods to evaluate, comma-separated: independent, auto (the plan-level repair `run --method auto` uses, from the zoo) and/or adaptation methods ({adapters})"),
     sets: int = typer.Option(DEFAULT_SETS, help="sets per sequence (the paper: 100)"),
     episodes_per_set: int = typer.Option(DEFAULT_EPISODES_PER_SET, help="episodes per set (the paper: 10)"),
     seed: int = typer.Option(0),
@@ -357,7 +357,7 @@ def evaluate_cmd(
     train_missing: bool = typer.Option(False, "--train-missing/--no-train-missing", help="train adaptations the zoo lacks instead of stopping"),
     csv_path: Optional[Path] = typer.Option(None, "--csv", help="also write the table as CSV"),
 ):
-    """The paper's protocol: success of every contiguous sequence of TASK's plan, per variant, over SETS x EPISODES."""
+    """The paper's protocol: success of every contiguous sequence of TASK's plan, per method, over SETS x EPISODES."""
     from rich.progress import Progress
 
     from retread.experiments.evaluation.protocol import evaluate
@@ -373,10 +373,10 @@ def evaluate_cmd(
     table.add_column("sequence")
     for name in report.variants:
         table.add_column(name, justify="right")
-    for sequence, by_variant in report.table().items():
+    for sequence, by_method in report.table().items():
         cells = []
         for name in report.variants:
-            r = by_variant[name]
+            r = by_method[name]
             cells.append(f"{_pct(r['mean'])} ± {_pct(r['std'])}" if r["n_sets"] else "-")
         table.add_row(sequence, *cells)
     console.print(table)
@@ -397,7 +397,7 @@ def plot_cmd(
     ledger: Optional[Path] = typer.Option(None, help="evaluation ledger (success, calibration); default runs/<domain>/<task>-eval.sqlite"),
     pair: Optional[tuple[str, str]] = typer.Option(None, "--pair", help="sets: UPSTREAM DOWNSTREAM, e.g. --pair reach grasp"),
     variant: Optional[str] = typer.Option(None, help="sets: an adapted zoo entry of either option to draw as well; "
-                                                     "calibration: the evaluated variant (default independent), e.g. auto"),
+                                                     "calibration: the evaluated method (default independent), e.g. auto"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="PNG to write (the numbers go to a CSV beside it); default runs/<domain>/figures/"),
 ):
     """Write one of the paper's figures as PNG + CSV, from the ledger or the zoo."""
@@ -430,7 +430,7 @@ def plot_cmd(
         if not any(r["n_episodes"] for r in report.rows()):
             raise RetreadError(f"{ledger} has no complete set of the {evaluated} variant; run "
                                f"`retread evaluate {report.task} --domain {report.domain} --variants {evaluated}`")
-        # the prediction of what was evaluated: the adapted entries the ledger recorded for the variant
+        # the prediction of what was evaluated: the adapted entries the ledger recorded for the method
         adapted = {option: m["variant"] for option, m in report.models.get(evaluated, {}).items() if m["variant"]}
         prediction = predict(report.task, report.domain, variants=adapted or None)
         suffix = "" if evaluated == INDEPENDENT else f"-{evaluated}"

@@ -119,9 +119,9 @@ def test_registrations_reach_spawn_workers(registries, tmp_path):
         seen = pool.submit(_registered_in_a_worker).result()
     assert "toy" in seen["domains"] and "press_button" in seen["tasks"] and "copy-origin" in seen["adapters"]
     from retread.adaptation.selection import method_names
-    from retread.experiments.evaluation.protocol import variant_names
+    from retread.experiments.evaluation.protocol import evaluation_methods
 
-    assert "copy-origin" in method_names() and "copy-origin" in variant_names()
+    assert "copy-origin" in method_names() and "copy-origin" in evaluation_methods()
 
 
 def test_registration_errors(registries):

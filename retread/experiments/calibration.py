@@ -1,6 +1,6 @@
 """Is the oracle calibrated? Its a-priori predictions against chain runs it never saw, for every estimator.
 
-For every variant (``independent``, ``auto``: the zoo entries :func:`~retread.experiments.evaluation.protocol.variant_mapping`
+For every method (``independent``, ``auto``: the zoo variants :func:`~retread.experiments.evaluation.protocol.method_variants`
 picks) the chain of the plan is run from each start position (its first option's origin, as the evaluation
 protocol starts it), ``episodes`` times, on seeds from ``seed`` on that the oracle's sets never used. From those
 runs:
@@ -29,7 +29,7 @@ from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS, Oracl
 from retread.composability.sets import OptionRecord
 from retread.domains.base import OwnOrigin, StatePool
 from retread.domains.chain import measure_chain
-from retread.experiments.evaluation.protocol import prefix_success, sequence_label, variant_mapping
+from retread.experiments.evaluation.protocol import AUTO, INDEPENDENT, method_variants, prefix_success, sequence_label
 from retread.planning import htn
 from retread.planning.predict import initial_facts, make_oracle
 from retread.stats import rate_with_interval
@@ -64,15 +64,15 @@ def predicted_sequence(oracle: Oracle, records: Sequence[OptionRecord], pairs: S
             "overlaps": interval[0] <= measured["high"] and measured["low"] <= interval[1]}
 
 
-def calibrate(task: str, domain: str, variants: Sequence[str] = ("independent", "auto"), episodes: int = 200,
+def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUTO), episodes: int = 200,
               seed: int = HELD_OUT_SEED, log: Callable[[str], None] = print) -> dict:
     """Sequence and per-pair calibration of every estimator on ``task``'s plan on ``domain`` (see the module doc)."""
     library = Library.of(domain)
     plan = [step.option for step in htn.plan(task, initial_facts(task))]
     oracles = {name: make_oracle(library, estimator=name) for name in ESTIMATORS}
     sequences, handovers = [], []
-    for variant in variants:
-        mapping = variant_mapping(library, plan, variant, log=log)
+    for method in methods:
+        mapping = method_variants(library, plan, method, log=log)
         records = [library.record(option, mapping.get(option)) for option in plan]
         policies = [(option, library.option(option, mapping.get(option)).policy) for option in plan]
         pairs = [oracles["competence"].pair(up, down) for up, down in zip(records, records[1:])]  # every estimate
@@ -84,9 +84,9 @@ def calibrate(task: str, domain: str, variants: Sequence[str] = ("independent", 
                 measured = rate_with_interval(ok[:, length - 1])
                 predictions = {name: predicted_sequence(oracle, records[i:i + length], pairs[i:i + length - 1], measured)
                                for name, oracle in oracles.items()}
-                sequences.append({"variant": variant, "sequence": sequence_label(plan[i:i + length]), "length": length,
+                sequences.append({"variant": method, "sequence": sequence_label(plan[i:i + length]), "length": length,
                                   "measured": measured, "predictions": predictions})
-                log(f"{variant:<12} {sequences[-1]['sequence']:<30} measured {measured['rate']:6.1%} "
+                log(f"{method:<12} {sequences[-1]['sequence']:<30} measured {measured['rate']:6.1%} "
                     f"[{measured['low']:.1%}, {measured['high']:.1%}]  predicted " + ", ".join(
                         f"{name} {p['predicted']:.1%}" + (f" [{p['interval'][0]:.1%}, {p['interval'][1]:.1%}]" if p["interval"] else "")
                         for name, p in predictions.items()))
@@ -101,10 +101,10 @@ def calibrate(task: str, domain: str, variants: Sequence[str] = ("independent", 
                     estimators[name] = {"pair_predicted": pairs[i].estimates[name].predicted_success / p_up if p_up else 0.0}
                     if name in PER_START_ESTIMATORS:
                         estimators[name].update(start_scores(oracle.success_model(down).predict(embedded), success))
-                handovers.append({"variant": variant, "pair": f"{plan[i]}-{plan[i + 1]}", "starts": len(handed),
+                handovers.append({"variant": method, "pair": f"{plan[i]}-{plan[i + 1]}", "starts": len(handed),
                                   "covered": float(np.mean(oracles["competence"].competence(down).covers(embedded))),
                                   "measured": rate_with_interval(success), "estimators": estimators})
-                log(f"{variant:<12} {plan[i + 1]} from {plan[i]}'s real ends: measured {success.mean():.1%}; " + "; ".join(
+                log(f"{method:<12} {plan[i + 1]} from {plan[i]}'s real ends: measured {success.mean():.1%}; " + "; ".join(
                     f"{name} AUROC {scores['auroc']:.2f}, Brier {scores['brier']:.3f}, predicted {scores['predicted']:.1%}"
                     for name, scores in estimators.items() if name in PER_START_ESTIMATORS))
     return {"domain": library.domain.name, "task": task, "plan": plan, "episodes": episodes, "seed": seed,

@@ -1,6 +1,6 @@
 """The paper's figures from measured data: each function writes a PNG and the numbers as CSV beside it.
 
-- :func:`success_bars`          Fig. 9: success per sequence and variant (mean ± std over sets)
+- :func:`success_bars`          Fig. 9: success per sequence and evaluated method (mean ± std over sets)
 - :func:`training_samples_bars` Fig. 10: samples to convergence per adapted pair and method
 - :func:`sets_scatter`          Figs. 6-8: upstream result set vs downstream origin set, with goal samples
 - :func:`calibration`           predicted vs measured pair/sequence success
@@ -73,23 +73,23 @@ def _save(fig, png: Path) -> Path:
 
 
 def success_bars(report, path: Path) -> Path:
-    """Grouped bars, one group per sequence (by length, then start), one bar per variant; error bars = std over sets."""
+    """Grouped bars, one group per sequence (by length, then start), one bar per method; error bars = std over sets."""
     plt = _plt()
     png, table = _paths(path)
     rows = report.rows()
     _write_csv(table, rows, ["sequence", "length", "variant", "mean", "std", "n_sets", "n_episodes", "successes",
                              "wilson_low", "wilson_high"])
     sequences = list(dict.fromkeys(r["sequence"] for r in rows))
-    variants = list(report.variants)
+    methods = list(report.variants)
     by = {(r["sequence"], r["variant"]): r for r in rows}
-    width = 0.8 / max(1, len(variants))
+    width = 0.8 / max(1, len(methods))
     x = np.arange(len(sequences))
     fig, ax = plt.subplots(figsize=(max(7.0, 0.9 * len(sequences) + 2), 4.5))
-    for j, variant in enumerate(variants):
-        means = np.nan_to_num([by[(s, variant)]["mean"] for s in sequences])
-        stds = np.array([by[(s, variant)]["std"] for s in sequences])
+    for j, method in enumerate(methods):
+        means = np.nan_to_num([by[(s, method)]["mean"] for s in sequences])
+        stds = np.array([by[(s, method)]["std"] for s in sequences])
         yerr = [np.minimum(stds, means), np.minimum(stds, 1 - means)]  # ± std, kept inside [0, 1]
-        ax.bar(x + (j - (len(variants) - 1) / 2) * width, means, width, yerr=yerr, capsize=2, label=variant)
+        ax.bar(x + (j - (len(methods) - 1) / 2) * width, means, width, yerr=yerr, capsize=2, label=method)
     ax.set_xticks(x)
     ax.set_xticklabels(sequences, rotation=40, ha="right", fontsize=8)
     ax.set_ylim(0, 1.05)
@@ -303,19 +303,19 @@ def calibration(pairs: Sequence[tuple[str, float, Mapping]], path: Path) -> Path
     return _save(fig, png)
 
 
-def calibration_points(prediction, report, variant: str = "independent") -> list[tuple[str, float, dict]]:
+def calibration_points(prediction, report, method: str = "independent") -> list[tuple[str, float, dict]]:
     """(label, predicted, measured) for every plan pair and every prefix of the plan from its first option."""
     table = report.table()
     points = []
     for pair in prediction.pairs:
         label = f"{pair.upstream}-{pair.downstream}"
-        row = table.get(label, {}).get(variant)
+        row = table.get(label, {}).get(method)
         if row and row["n_episodes"]:
             points.append((label, pair.predicted_success, _measured(row)))
     plan = [step.option for step in prediction.plan]
     for k in range(3, len(plan) + 1):
         label = "-".join(plan[:k])
-        row = table.get(label, {}).get(variant)
+        row = table.get(label, {}).get(method)
         if row and row["n_episodes"]:
             points.append((label, prediction.sequence.prefix_success[k - 1], _measured(row)))
     return points

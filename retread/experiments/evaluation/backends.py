@@ -1,6 +1,6 @@
 """Where the sets of an evaluation run: in-process, on a local process pool, or as Ray tasks.
 
-One task is one (variant, start, set), :class:`SetTask`; every backend runs it with :func:`run_set`, which
+One task is one (method, start, set), :class:`SetTask`; every backend runs it with :func:`run_set`, which
 returns the set's ledger rows. ``local`` runs the tasks in-process with ``workers=1``, else on a spawn process
 pool; ``ray`` runs the same function as Ray tasks, retried if a worker is lost. A worker keeps its library,
 simulator and loaded policies for every set it runs. The results come back to the driver, the only ledger writer.
@@ -23,11 +23,11 @@ RAY_MAX_RETRIES = 2
 
 @dataclass(frozen=True)
 class SetTask:
-    """One (variant, start, set): run the chain from ``start`` for the listed (episode, seed)."""
+    """One (method, start, set): run the chain from ``start`` for the listed (episode, seed)."""
 
     domain: str
     zoo: str | None
-    variant: str
+    method: str  # the evaluated method (the ledger's variant column)
     start: str
     set_index: int
     chain: tuple[tuple[str, str | None, str], ...]  # (option, adapted variant or None, model sha256)
@@ -101,7 +101,7 @@ def run_set(task: SetTask) -> list[dict]:
     for episode, seed in task.episodes:
         outcome = state.runner.run(options, seed=seed, start=start)
         steps = [{"option": s.option, "success": bool(s.success), "reason": s.reason, "steps": int(s.steps)} for s in outcome.steps]
-        rows.append({"variant": task.variant, "start": task.start, "set_index": task.set_index, "episode": episode,
+        rows.append({"variant": task.method, "start": task.start, "set_index": task.set_index, "episode": episode,
                      "seed": seed, "steps": steps, "total_steps": sum(s["steps"] for s in steps)})
     return rows
 

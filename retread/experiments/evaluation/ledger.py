@@ -1,9 +1,10 @@
 """The evaluation ledger: the on-disk record of every finished episode, which a killed evaluation resumes from.
 
-Every episode is one row of an SQLite file keyed (variant, start, set, episode), so a resumed evaluation runs only
-what is missing and nothing is counted twice. The ledger remembers what it measured (schema and retread
-versions, domain, task, plan, base seed, set size, and per row the zoo entries and model hashes of the variant)
-and refuses to mix in anything else. The driver process is its only writer.
+Every episode is one row of an SQLite file keyed (variant, start, set, episode), where the ``variant`` column holds
+the evaluated method, so a resumed evaluation runs only what is missing and nothing is counted twice. The ledger
+remembers what it measured (schema and retread versions, domain, task, plan, base seed, set size, and per row the
+zoo entries and model hashes the method ran) and refuses to mix in anything else. The driver process is its only
+writer.
 """
 
 from __future__ import annotations
@@ -30,14 +31,14 @@ def retread_version() -> str:
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS episodes (
-    variant     TEXT    NOT NULL,
+    variant     TEXT    NOT NULL,  -- the evaluated method: independent, auto or an adapter
     start       TEXT    NOT NULL,  -- first option of the chain (option@position if the plan repeats it)
     set_index   INTEGER NOT NULL,
     episode     INTEGER NOT NULL,
     seed        INTEGER NOT NULL,
     outcome     TEXT    NOT NULL,  -- JSON [{option, success, reason, steps}], up to the first failure
     total_steps INTEGER NOT NULL,
-    models      TEXT    NOT NULL,  -- JSON {option: {entry, variant, sha256}} of the variant
+    models      TEXT    NOT NULL,  -- JSON {option: {entry, variant, sha256}} the method ran (variant: the zoo's)
     PRIMARY KEY (variant, start, set_index, episode)
 );
 """
@@ -128,23 +129,23 @@ class Ledger:
                 )
 
     @_translated
-    def check_models(self, variant: str, models: Mapping) -> None:
-        """Refuse if rows of ``variant`` were measured with other zoo models than ``models``."""
+    def check_models(self, method: str, models: Mapping) -> None:
+        """Refuse if rows of ``method`` were measured with other zoo models than ``models``."""
         want = json.loads(json.dumps(models))
-        for (stored,) in self.db.execute("SELECT DISTINCT models FROM episodes WHERE variant = ?", (variant,)):
+        for (stored,) in self.db.execute("SELECT DISTINCT models FROM episodes WHERE variant = ?", (method,)):
             stored = json.loads(stored)
             if stored != want:
                 changed = [f"{o}: {stored.get(o, {}).get('entry')} {str(stored.get(o, {}).get('sha256'))[:12]} -> "
                            f"{want.get(o, {}).get('entry')} {str(want.get(o, {}).get('sha256'))[:12]}"
                            for o in sorted(set(stored) | set(want)) if stored.get(o) != want.get(o)]
                 raise RetreadError(
-                    f"the zoo models of variant {variant!r} changed since {self.path} was written ({'; '.join(changed)}): "
+                    f"the zoo models of variant {method!r} changed since {self.path} was written ({'; '.join(changed)}): "
                     "refused, not mixed; evaluate into a new ledger path (--ledger NEW.sqlite)"
                 )
 
     @_translated
-    def keys(self, variant: str) -> set[tuple[str, int, int]]:
-        return {tuple(r) for r in self.db.execute("SELECT start, set_index, episode FROM episodes WHERE variant = ?", (variant,))}
+    def keys(self, method: str) -> set[tuple[str, int, int]]:
+        return {tuple(r) for r in self.db.execute("SELECT start, set_index, episode FROM episodes WHERE variant = ?", (method,))}
 
     @_translated
     def write(self, rows: Iterable[dict], models: Mapping) -> int:
@@ -160,12 +161,12 @@ class Ledger:
         return self.db.total_changes - before
 
     @_translated
-    def rows(self, variants: Sequence[str] | None = None) -> list[dict]:
+    def rows(self, methods: Sequence[str] | None = None) -> list[dict]:
         query = "SELECT variant, start, set_index, episode, seed, outcome, total_steps, models FROM episodes"
         args: tuple = ()
-        if variants is not None:
-            query += f" WHERE variant IN ({', '.join('?' * len(variants))})"
-            args = tuple(variants)
+        if methods is not None:
+            query += f" WHERE variant IN ({', '.join('?' * len(methods))})"
+            args = tuple(methods)
         query += " ORDER BY variant, start, set_index, episode"
         return [{"variant": v, "start": s, "set_index": i, "episode": e, "seed": seed, "steps": json.loads(o),
                  "total_steps": t, "models": json.loads(m)}

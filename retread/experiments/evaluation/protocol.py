@@ -6,9 +6,12 @@ reach-grasp-lift, ..., the whole plan. An episode starts from the first
 option's origin set (an independent option: its own origin stager; an adapted
 option: the states it was trained from) and succeeds when every option of the
 sequence reaches TERM without a violation. Success is measured over ``sets``
-sets of ``episodes_per_set`` episodes and reported per sequence and variant as
+sets of ``episodes_per_set`` episodes and reported per sequence and method as
 mean ± std over sets of the per-set success rate, plus a 95 % Wilson interval
-over all episodes.
+over all episodes. A method is ``independent`` (the zoo's own options), ``auto``
+or an adapter: what runs each option (its zoo variant) is the repair that method
+makes. The CLI's ``--variants``, ``evaluate(variants=...)``, the report's
+``variants`` and the ledger's ``variant`` column name the evaluated methods so.
 
 Work is shared: one run of the longest chain from each start option gives every
 shorter sequence with that start as a prefix. The chain stops at the first
@@ -52,7 +55,7 @@ AUTO = "auto"  # per pair, the repair `retread run --method auto` would choose
 Progress = Callable[[int, int], None]  # (sets done, sets to run)
 
 
-def variant_names() -> tuple[str, ...]:
+def evaluation_methods() -> tuple[str, ...]:
     """What can be evaluated: the independent options, auto's repair or an adapter's, built in or registered."""
     return (INDEPENDENT, AUTO, *ADAPTERS)
 
@@ -65,14 +68,14 @@ def _name_code(name: str) -> int:
     return int.from_bytes(name.encode(), "big")
 
 
-def episode_seed(base: int, variant: str, start: str, set_index: int, episode: int) -> int:
-    """The seed of one episode, from (base seed, variant, start, set, episode) alone.
+def episode_seed(base: int, method: str, start: str, set_index: int, episode: int) -> int:
+    """The seed of one episode, from (base seed, method, start, set, episode) alone.
 
     Arithmetic on the names' bytes mixed by NumPy's SeedSequence: independent of
     the process, the worker and the order tasks run in, so the same command
     writes the same ledger.
     """
-    entropy = [int(base) & (2**64 - 1), _name_code(variant), _name_code(start), int(set_index), int(episode)]
+    entropy = [int(base) & (2**64 - 1), _name_code(method), _name_code(start), int(set_index), int(episode)]
     return int(np.random.SeedSequence(entropy).generate_state(1, dtype=np.uint32)[0])
 
 
@@ -104,7 +107,7 @@ def start_labels(plan: Sequence[str]) -> list[str]:
     return [name if plan.count(name) == 1 else f"{name}@{i}" for i, name in enumerate(plan)]
 
 
-# --- variants: which zoo entry runs each option ------------------------------
+# --- methods: which zoo variant runs each option ---------------------------------
 
 
 def _plan(task: str, chain: Sequence[str] | None) -> list[str]:
@@ -126,10 +129,10 @@ def _pair_predictions(library: Library, plan: Sequence[str]):
     return [oracle.pair(a, b) for a, b in zip(records, records[1:])]
 
 
-def variant_mapping(library: Library, plan: Sequence[str], variant: str, *,
+def method_variants(library: Library, plan: Sequence[str], method: str, *,
                     budget: int = DEFAULT_ADAPTATION_BUDGET,
                     train_missing: bool = False, pairs=None, seed: int = 0, log=print) -> dict[str, str]:
-    """option -> adapted zoo entry for ``variant`` (``independent``: none).
+    """option -> the adapted zoo variant ``method`` runs it with (``independent``: none).
 
     The mapping is :func:`retread.adaptation.selection.repair`'s for the plan's
     pairs: cached adaptations are reused; a missing one is trained only with
@@ -137,14 +140,14 @@ def variant_mapping(library: Library, plan: Sequence[str], variant: str, *,
     """
     from retread.adaptation.selection import repair
 
-    choose("variant", variant, variant_names())
-    if variant == INDEPENDENT:
+    choose("variant", method, evaluation_methods())
+    if method == INDEPENDENT:
         return {}
     pairs = pairs if pairs is not None else _pair_predictions(library, plan)
-    fixes = repair(library, pairs, variant, budget, seed=seed, train=train_missing, log=log)
+    fixes = repair(library, pairs, method, budget, seed=seed, train=train_missing, log=log)
     if fixes.missing:
         raise RetreadError(
-            f"variant {variant!r} needs adaptations that are not in {library.root / 'adapted'}: "
+            f"variant {method!r} needs adaptations that are not in {library.root / 'adapted'}: "
             + "; ".join(f"`{c}`" for c in fixes.missing)
             + " (or evaluate with --train-missing to train them first)"
         )
@@ -166,16 +169,16 @@ def model_table(library: Library, plan: Sequence[str], mapping: Mapping[str, str
 
 @dataclass
 class EvaluationReport:
-    """Per (variant, sequence): mean ± std over sets of the per-set success rate, and a Wilson interval."""
+    """Per (method, sequence): mean ± std over sets of the per-set success rate, and a Wilson interval."""
 
     task: str
     domain: str
     plan: list[str]
     episodes_per_set: int
-    variants: list[str]
-    # (variant, start position) -> set index -> per-episode prefix successes (k = 1 .. len(plan) - start)
+    variants: list[str]  # the evaluated methods (see the module doc)
+    # (method, start position) -> set index -> per-episode prefix successes (k = 1 .. len(plan) - start)
     outcomes: dict[tuple[str, int], dict[int, list[list[bool]]]]
-    models: dict[str, dict] = field(default_factory=dict)  # variant -> option -> {entry, variant, sha256}
+    models: dict[str, dict] = field(default_factory=dict)  # method -> option -> {entry, variant, sha256}
     ran: int = 0  # sets run by the call that made this report (0: read from the ledger)
     wall_time_s: float = 0.0
 
@@ -185,15 +188,15 @@ class EvaluationReport:
 
     def rows(self) -> list[dict]:
         out = []
-        for variant in self.variants:
+        for method in self.variants:
             for start, length in self.sequences:
-                sets = self.outcomes.get((variant, start), {})
+                sets = self.outcomes.get((method, start), {})
                 per_set = [float(np.mean([ep[length - 1] for ep in eps])) for _, eps in sorted(sets.items()) if eps]
                 successes = sum(ep[length - 1] for eps in sets.values() for ep in eps)
                 trials = sum(len(eps) for eps in sets.values())
                 low, high = wilson_interval(int(successes), int(trials))
                 out.append({
-                    "variant": variant,
+                    "variant": method,
                     "sequence": sequence_label(self.plan[start:start + length]),
                     "start": self.plan[start],
                     "length": length,
@@ -208,14 +211,14 @@ class EvaluationReport:
         return out
 
     def table(self) -> dict[str, dict[str, dict]]:
-        """sequence label -> variant -> row (sequences ordered by length, then start)."""
+        """sequence label -> method -> row (sequences ordered by length, then start)."""
         table: dict[str, dict[str, dict]] = {}
         for row in self.rows():
             table.setdefault(row["sequence"], {})[row["variant"]] = row
         return table
 
-    def row(self, variant: str, sequence: str) -> dict:
-        return self.table()[sequence][variant]
+    def row(self, method: str, sequence: str) -> dict:
+        return self.table()[sequence][method]
 
     def n_sets(self) -> int:
         return max((len(sets) for sets in self.outcomes.values()), default=0)
@@ -236,22 +239,22 @@ class EvaluationReport:
     def __str__(self) -> str:
         width = max(len(s) for s in self.table()) if self.table() else 8
         lines = [f"{'sequence':{width}s}  " + "  ".join(f"{v:>16s}" for v in self.variants)]
-        for sequence, by_variant in self.table().items():
+        for sequence, by_method in self.table().items():
             cells = [f"{100 * r['mean']:6.1f} ± {100 * r['std']:5.1f}%" if r["n_sets"] else f"{'-':>16s}"
-                     for r in (by_variant[v] for v in self.variants)]
+                     for r in (by_method[m] for m in self.variants)]
             lines.append(f"{sequence:{width}s}  " + "  ".join(cells))
         return "\n".join(lines)
 
 
-def _report(ledger: Ledger, variants: Sequence[str] | None, sets: int | None) -> EvaluationReport:
+def _report(ledger: Ledger, methods: Sequence[str] | None, sets: int | None) -> EvaluationReport:
     meta = ledger.meta
     plan = list(meta["plan"])
     labels = start_labels(plan)
     position = {label: i for i, label in enumerate(labels)}
     per_set = int(meta["episodes_per_set"])
-    rows = ledger.rows(variants)
+    rows = ledger.rows(methods)
     found = list(dict.fromkeys(r["variant"] for r in rows))
-    variants = list(variants) if variants is not None else found
+    methods = list(methods) if methods is not None else found
     outcomes: dict[tuple[str, int], dict[int, list[list[bool]]]] = {}
     models: dict[str, dict] = {}
     for r in rows:
@@ -264,7 +267,7 @@ def _report(ledger: Ledger, variants: Sequence[str] | None, sets: int | None) ->
     for sets_of in outcomes.values():  # a set counts once it is complete
         for index in [i for i, eps in sets_of.items() if len(eps) < per_set]:
             del sets_of[index]
-    return EvaluationReport(meta["task"], meta["domain"], plan, per_set, variants, outcomes, models)
+    return EvaluationReport(meta["task"], meta["domain"], plan, per_set, methods, outcomes, models)
 
 
 def default_ledger(domain: str, task: str) -> Path:
@@ -301,7 +304,8 @@ def evaluate(
     zoo: Path | None = None,
     log: Callable[[str], None] = print,
 ) -> EvaluationReport:
-    """Measure every contiguous sequence (length >= 2) of ``task``'s plan for each variant; see the module doc.
+    """Measure every contiguous sequence (length >= 2) of ``task``'s plan for each method of ``variants``; see the
+    module doc.
 
     ``ledger`` (default ``runs/<domain>/<task>-eval.sqlite``) is resumed: only
     the episodes it lacks run. ``chain`` evaluates these options instead of the
@@ -315,8 +319,8 @@ def evaluate(
     variants = list(dict.fromkeys(variants))
     if not variants:
         raise RetreadError("no variant to evaluate; pass e.g. --variants independent,origin")
-    for variant in variants:
-        choose("variant", variant, variant_names())
+    for method in variants:
+        choose("variant", method, evaluation_methods())
     workers = workers if workers is not None else default_workers()
     library = Library.of(htn.task_domain(task, domain), zoo=zoo)
     plan = _plan(task, chain)
@@ -327,26 +331,26 @@ def evaluate(
     pairs = None
     models: dict[str, dict] = {}
     mappings: dict[str, dict[str, str]] = {}
-    for variant in variants:
-        if variant != INDEPENDENT and pairs is None:
+    for method in variants:
+        if method != INDEPENDENT and pairs is None:
             pairs = _pair_predictions(library, plan)
-        mappings[variant] = variant_mapping(library, plan, variant, budget=budget, train_missing=train_missing, pairs=pairs, log=log)
-        models[variant] = model_table(library, plan, mappings[variant])
+        mappings[method] = method_variants(library, plan, method, budget=budget, train_missing=train_missing, pairs=pairs, log=log)
+        models[method] = model_table(library, plan, mappings[method])
 
     meta = {"domain": library.domain.name, "task": task, "plan": plan, "seed": int(seed), "episodes_per_set": int(episodes_per_set)}
     t0 = time.perf_counter()
     with Ledger(ledger, meta, create_folder=default_ledger_path) as book:
         tasks = []
-        for variant in variants:
-            book.check_models(variant, models[variant])
-            have = book.keys(variant)
+        for method in variants:
+            book.check_models(method, models[method])
+            have = book.keys(method)
             for position in range(len(plan) - 1):
-                chain_spec = tuple((o, mappings[variant].get(o), models[variant][o]["sha256"]) for o in plan[position:])
+                chain_spec = tuple((o, mappings[method].get(o), models[method][o]["sha256"]) for o in plan[position:])
                 for set_index in range(sets):
-                    todo = tuple((e, episode_seed(seed, variant, labels[position], set_index, e))
+                    todo = tuple((e, episode_seed(seed, method, labels[position], set_index, e))
                                  for e in range(episodes_per_set) if (labels[position], set_index, e) not in have)
                     if todo:
-                        tasks.append(SetTask(library.domain.name, None if zoo is None else str(Path(zoo).resolve()), variant,
+                        tasks.append(SetTask(library.domain.name, None if zoo is None else str(Path(zoo).resolve()), method,
                                              labels[position], set_index, chain_spec, todo,
                                              single_thread=backend == "ray" or workers > 1))
         done = 0

@@ -14,18 +14,88 @@ from typing import Optional
 import typer
 from rich.console import Console
 from rich.table import Table
+from typer.core import TyperCommand
 
 from retread.errors import RetreadError, validated
-from retread.defaults import DEFAULT_DOMAIN, DEFAULT_TARGET
+from retread.defaults import (
+    DEFAULT_ADAPTATION_BUDGET,
+    DEFAULT_DOMAIN,
+    DEFAULT_EPISODES,
+    DEFAULT_EPISODES_PER_SET,
+    DEFAULT_ESTIMATOR,
+    DEFAULT_MEASURE_EPISODES,
+    DEFAULT_METHOD,
+    DEFAULT_REPAIR_BUDGET,
+    DEFAULT_SETS,
+    DEFAULT_TARGET,
+    DEFAULT_TASK,
+    DEFAULT_THRESHOLD,
+    RUNS_DIR,
+)
+
+
+def _listing(names) -> str:
+    """``a, b or c``."""
+    names = list(names)
+    return ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else "".join(names)
+
+
+def _domains() -> str:
+    from retread.domains import domain_names, get_domain
+
+    return _listing(f"{name} ({get_domain(name).summary})" if get_domain(name).summary else name for name in domain_names())
+
+
+def _adapters() -> str:
+    from retread.adaptation.adapters import ADAPTERS
+
+    return _listing(ADAPTERS)
+
+
+def _task_domains() -> str:
+    from retread.planning.htn import task_domain, task_names
+
+    return ", ".join(f"{task}: {task_domain(task)}" for task in task_names())
+
+
+def _estimators() -> str:
+    from retread.composability.oracle import ESTIMATORS
+
+    return _listing(ESTIMATORS)
+
+
+class _Listings(dict):
+    """What the registries hold, by the name an option's help cites it with; each is looked up once, when cited."""
+
+    LISTERS = {"domains": _domains, "task_domains": _task_domains, "adapters": _adapters, "estimators": _estimators}
+
+    def __missing__(self, key: str) -> str:
+        self[key] = self.LISTERS[key]()
+        return self[key]
+
+
+_LISTINGS = _Listings()
+
+
+class RegistryHelp(TyperCommand):
+    """A command whose option helps cite the registries (``{domains}``, ``{adapters}``, ...), filled
+    in when its help is shown and not at import: listing the adapters or estimators imports their layers (scipy,
+    scikit-learn), which running a command that does not need them should not pay for."""
+
+    def format_help(self, ctx, formatter) -> None:
+        for param in self.params:
+            if param.help and "{" in param.help:
+                param.help = param.help.format_map(_LISTINGS)
+        super().format_help(ctx, formatter)
+
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Plan, predict, adapt and execute sequences of trained options.")
 zoo_app = typer.Typer(no_args_is_help=True, help="Inspect the shipped trained options.")
 app.add_typer(zoo_app, name="zoo")
 console = Console()
 
-DomainOpt = typer.Option(DEFAULT_DOMAIN, "--domain", "-d", help="kinova3 (robosuite/MuJoCo, the robot) or kinematic (fast numpy, for tests and demos)")
-TaskDomainOpt = typer.Option(None, "--domain", "-d", help="default: the task's (kinova3, the robot; open_door: kinova3-door, "
-                                                          "its door scene); kinematic: fast numpy, for tests and demos")
+DomainOpt = typer.Option(DEFAULT_DOMAIN, "--domain", "-d", help="{domains}")
+TaskDomainOpt = typer.Option(None, "--domain", "-d", help="{domains}; default: the task's own ({task_domains})")
 
 
 def _pct(x: float) -> str:
@@ -52,14 +122,14 @@ def _prediction_table(prediction) -> Table:
     return table
 
 
-@app.command("predict")
+@app.command("predict", cls=RegistryHelp)
 @validated
 def predict_cmd(
-    task: str = typer.Argument("pick_place"),
+    task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
-    estimator: str = typer.Option("competence", help="competence, value, coverage, classifier or connected: which one gives the "
-                                                     "verdict; the sequence multiplies value's model under value, else competence's"),
-    threshold: float = typer.Option(0.8, help="overlap at or above which a pair is called composable"),
+    estimator: str = typer.Option(DEFAULT_ESTIMATOR, help="{estimators}: which one gives the verdict; the sequence "
+                                                     "multiplies value's model under value, else competence's"),
+    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="overlap at or above which a pair is called composable"),
     seed: int = typer.Option(0),
     as_json: bool = typer.Option(False, "--json", help="print the prediction as JSON"),
 ):
@@ -76,26 +146,26 @@ def predict_cmd(
     console.print(f"predicted sequence success ({prediction.pairs[0].used}): {_pct(seq.success)} [{_pct(seq.low)}, {_pct(seq.high)}] (95% bootstrap)")
 
 
-@app.command("run")
+@app.command("run", cls=RegistryHelp)
 @validated
 def run_cmd(
-    task: str = typer.Argument("pick_place"),
+    task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
-    method: str = typer.Option("auto", help="auto (plan-level repair), none, or one adaptation method for every pair judged not composable (see `retread adapt --help`)"),
-    budget: int = typer.Option(0, help="env steps the repair may train for (0: only repairs already in the zoo; "
+    method: str = typer.Option(DEFAULT_METHOD, help="auto (plan-level repair), none, or one adaptation method for every pair judged not composable (see `retread adapt --help`)"),
+    budget: int = typer.Option(DEFAULT_REPAIR_BUDGET, help="env steps the repair may train for (0: only repairs already in the zoo; "
                                        "auto: for the whole plan, a named method: per pair)"),
     target: float = typer.Option(DEFAULT_TARGET, help="auto: the predicted task success the plan-level repair aims for"),
-    episodes: int = typer.Option(20),
+    episodes: int = typer.Option(DEFAULT_EPISODES),
     seed: int = typer.Option(0),
-    estimator: str = typer.Option("competence"),
+    estimator: str = typer.Option(DEFAULT_ESTIMATOR),
     workers: Optional[int] = typer.Option(None, help="worker processes for the episodes (default: every core); the result is the same for any number"),
     as_json: bool = typer.Option(False, "--json"),
 ):
     """Plan → predict → adapt → execute TASK for N episodes; predicted vs measured success."""
     from rich.progress import Progress
 
-    from retread.planning.pool import default_workers
-    from retread.planning.run import plan_and_execute
+    from retread.experiments.pool import default_workers
+    from retread.experiments.run import plan_and_execute
 
     workers = default_workers() if workers is None else workers
 
@@ -127,13 +197,13 @@ def run_cmd(
                   f"of {failed} first-pass failures")
 
 
-@app.command("repair")
+@app.command("repair", cls=RegistryHelp)
 @validated
 def repair_cmd(
-    task: str = typer.Argument("pick_place"),
+    task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
     target: float = typer.Option(DEFAULT_TARGET, help="the predicted task success to reach"),
-    budget: int = typer.Option(0, help="env steps the whole plan's repairs may train for (0: only what the zoo has)"),
+    budget: int = typer.Option(DEFAULT_REPAIR_BUDGET, help="env steps the whole plan's repairs may train for (0: only what the zoo has)"),
     seed: int = typer.Option(0),
 ):
     """Plan-level repair of TASK: retrain the weakest links of the whole plan until its predicted success reaches
@@ -160,7 +230,7 @@ def repair_cmd(
     console.print(f"samples: {used} in the repairs the plan uses, {trained} trained now")
 
 
-@app.command("train")
+@app.command("train", cls=RegistryHelp)
 @validated
 def train_cmd(
     option: str,
@@ -190,7 +260,7 @@ def train_cmd(
         console.print(f"published to {entry.path}")
 
 
-@app.command("probe")
+@app.command("probe", cls=RegistryHelp)
 @validated
 def probe_cmd(
     option: str,
@@ -210,23 +280,23 @@ def probe_cmd(
                   f"success {_interval(rate_with_interval(probes.extras['success']))}")
 
 
-@app.command("adapt")
+@app.command("adapt", cls=RegistryHelp)
 @validated
 def adapt_cmd(
     upstream: str,
     downstream: str,
-    method: str = typer.Option(..., help="origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune or rm-suffix-finetune"),
+    method: str = typer.Option(..., help="{adapters}"),
     domain: str = DomainOpt,
-    budget: int = typer.Option(50_000, help="env steps the retraining may use"),
+    budget: int = typer.Option(DEFAULT_ADAPTATION_BUDGET, help="env steps the retraining may use"),
     seed: int = typer.Option(0),
     upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from (origin methods)"),
-    after: Optional[str] = typer.Option(None, help="the options (or adapted entries) run before UPSTREAM in the plan, "
+    after: Optional[str] = typer.Option(None, help="the plan context: the options (or adapted entries) run before UPSTREAM in the plan, "
                                                    "comma-separated, e.g. reach,grasp,lift: the adapter trains from where "
                                                    "the plan really leaves them"),
     then: Optional[str] = typer.Option(None, help="the options (or adapted entries) run after DOWNSTREAM in the plan, "
                                                   "comma-separated, e.g. place (rm-suffix-finetune: UPSTREAM is trained "
                                                   "to end where they all succeed)"),
-    measure_episodes: int = typer.Option(200, help="episodes to measure pair success before and after"),
+    measure_episodes: int = typer.Option(DEFAULT_MEASURE_EPISODES, help="episodes to measure pair success before and after"),
     force: bool = typer.Option(False, help="publish even an adaptation that measures below the zoo entry it replaces"),
 ):
     """Adapt the pair UPSTREAM -> DOWNSTREAM with METHOD (cached in the zoo)."""
@@ -249,7 +319,7 @@ def adapt_cmd(
             console.print(f"  {'':6s} with {context_path(rest)} after it: measured {_interval(q['suffix_measured'])}")
 
 
-@app.command("evaluate-option")
+@app.command("evaluate-option", cls=RegistryHelp)
 @validated
 def evaluate_option_cmd(
     option: str,
@@ -270,27 +340,27 @@ def evaluate_option_cmd(
     console.print(f"{option} ({domain}) from its own origin: {_interval(rate_with_interval(outcomes))}")
 
 
-@app.command("evaluate")
+@app.command("evaluate", cls=RegistryHelp)
 @validated
 def evaluate_cmd(
-    task: str = typer.Argument("pick_place"),
+    task: str = typer.Argument(DEFAULT_TASK),
     domain: Optional[str] = TaskDomainOpt,
-    variants: str = typer.Option("independent", help="comma-separated: independent, auto (the plan-level repair `run --method auto` uses, from the zoo) and/or adaptation methods (origin, origin-finetune, rm-centroid, rm-median, rm-density, rm-support, rm-support-finetune)"),
-    sets: int = typer.Option(100, help="sets per sequence (the paper: 100)"),
-    episodes_per_set: int = typer.Option(10, help="episodes per set (the paper: 10)"),
+    variants: str = typer.Option("independent", help="the methods to evaluate, comma-separated: independent, auto (the plan-level repair `run --method auto` uses, from the zoo) and/or adaptation methods ({adapters})"),
+    sets: int = typer.Option(DEFAULT_SETS, help="sets per sequence (the paper: 100)"),
+    episodes_per_set: int = typer.Option(DEFAULT_EPISODES_PER_SET, help="episodes per set (the paper: 10)"),
     seed: int = typer.Option(0),
     ledger: Optional[Path] = typer.Option(None, help="SQLite ledger, resumed if it exists; default runs/<domain>/<task>-eval.sqlite"),
     backend: str = typer.Option("local", help="local (process pool) or ray"),
     workers: Optional[int] = typer.Option(None, help="worker processes (default: every core); 1 runs in-process"),
     address: Optional[str] = typer.Option(None, help="Ray cluster address for --backend ray (default: start a local Ray)"),
-    budget: int = typer.Option(50_000, help="env steps a missing adaptation may train for (with --train-missing)"),
+    budget: int = typer.Option(DEFAULT_ADAPTATION_BUDGET, help="env steps a missing adaptation may train for (with --train-missing)"),
     train_missing: bool = typer.Option(False, "--train-missing/--no-train-missing", help="train adaptations the zoo lacks instead of stopping"),
     csv_path: Optional[Path] = typer.Option(None, "--csv", help="also write the table as CSV"),
 ):
-    """The paper's protocol: success of every contiguous sequence of TASK's plan, per variant, over SETS x EPISODES."""
+    """The paper's protocol: success of every contiguous sequence of TASK's plan, per method, over SETS x EPISODES."""
     from rich.progress import Progress
 
-    from retread.planning.evaluation import evaluate
+    from retread.experiments.evaluation.protocol import evaluate
 
     names = [v.strip() for v in variants.split(",") if v.strip()]
     with Progress(console=console, transient=True, disable=not console.is_terminal) as bar:
@@ -303,10 +373,10 @@ def evaluate_cmd(
     table.add_column("sequence")
     for name in report.variants:
         table.add_column(name, justify="right")
-    for sequence, by_variant in report.table().items():
+    for sequence, by_method in report.table().items():
         cells = []
         for name in report.variants:
-            r = by_variant[name]
+            r = by_method[name]
             cells.append(f"{_pct(r['mean'])} ± {_pct(r['std'])}" if r["n_sets"] else "-")
         table.add_row(sequence, *cells)
     console.print(table)
@@ -318,29 +388,29 @@ def evaluate_cmd(
         console.print(f"wrote {report.to_csv(csv_path)}")
 
 
-@app.command("plot")
+@app.command("plot", cls=RegistryHelp)
 @validated
 def plot_cmd(
     kind: str = typer.Argument(..., help="success (Fig. 9), samples (Fig. 10), sets (Figs. 6-8) or calibration"),
     domain: Optional[str] = TaskDomainOpt,
-    task: str = typer.Option("pick_place", help="the task whose default ledger to read"),
+    task: str = typer.Option(DEFAULT_TASK, help="the task whose default ledger to read"),
     ledger: Optional[Path] = typer.Option(None, help="evaluation ledger (success, calibration); default runs/<domain>/<task>-eval.sqlite"),
     pair: Optional[tuple[str, str]] = typer.Option(None, "--pair", help="sets: UPSTREAM DOWNSTREAM, e.g. --pair reach grasp"),
     variant: Optional[str] = typer.Option(None, help="sets: an adapted zoo entry of either option to draw as well; "
-                                                     "calibration: the evaluated variant (default independent), e.g. auto"),
+                                                     "calibration: the evaluated method (default independent), e.g. auto"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="PNG to write (the numbers go to a CSV beside it); default runs/<domain>/figures/"),
 ):
     """Write one of the paper's figures as PNG + CSV, from the ledger or the zoo."""
     from retread.adaptation.library import Library
     from retread.errors import choose
-    from retread.planning import figures
-    from retread.planning.evaluation import INDEPENDENT, load_report
+    from retread.experiments import figures
+    from retread.experiments.evaluation.protocol import INDEPENDENT, default_ledger, load_report
     from retread.planning.htn import task_domain
 
     choose("plot", kind, ("success", "samples", "sets", "calibration"))
     library = Library.of(task_domain(task, domain))
-    figures_dir = Path("runs") / library.domain.name / "figures"
-    ledger = ledger or Path("runs") / library.domain.name / f"{task}-eval.sqlite"
+    figures_dir = RUNS_DIR / library.domain.name / "figures"
+    ledger = ledger or default_ledger(library.domain.name, task)
     if kind == "success":
         report = load_report(ledger)
         path = figures.success_bars(report, out or figures_dir / f"{report.task}-success.png")
@@ -360,7 +430,7 @@ def plot_cmd(
         if not any(r["n_episodes"] for r in report.rows()):
             raise RetreadError(f"{ledger} has no complete set of the {evaluated} variant; run "
                                f"`retread evaluate {report.task} --domain {report.domain} --variants {evaluated}`")
-        # the prediction of what was evaluated: the adapted entries the ledger recorded for the variant
+        # the prediction of what was evaluated: the adapted entries the ledger recorded for the method
         adapted = {option: m["variant"] for option, m in report.models.get(evaluated, {}).items() if m["variant"]}
         prediction = predict(report.task, report.domain, variants=adapted or None)
         suffix = "" if evaluated == INDEPENDENT else f"-{evaluated}"
@@ -369,9 +439,9 @@ def plot_cmd(
     console.print(f"wrote {path} and {path.with_suffix('.csv')}")
 
 
-@zoo_app.command("list")
+@zoo_app.command("list", cls=RegistryHelp)
 @validated
-def zoo_list_cmd(domain: Optional[str] = typer.Option(None, "--domain", "-d")):
+def zoo_list_cmd(domain: Optional[str] = typer.Option(None, "--domain", "-d", help="{domains} (default: every domain)")):
     """List the trained options in the zoo."""
     from retread.domains import domain_names, get_domain
     from retread.skills.zoo import list_entries

@@ -267,7 +267,7 @@ def probe_cmd(
     domain: str = DomainOpt,
     episodes: Optional[int] = typer.Option(None, help="probe episodes to roll out (default: the YAML's probe_episodes)"),
     seed: Optional[int] = typer.Option(None, help="default: the seed the option was trained with"),
-    variant: Optional[str] = typer.Option(None, help="an adapted zoo entry of OPTION to re-probe instead"),
+    variant: Optional[str] = typer.Option(None, help="an adapted zoo entry of OPTION to re-probe instead, by its name or its id"),
 ):
     """Re-roll a zoo option's probe episodes from the domain's probe sampler (for the competence model; no training)."""
     from retread.domains import get_domain
@@ -289,11 +289,12 @@ def adapt_cmd(
     domain: str = DomainOpt,
     budget: int = typer.Option(DEFAULT_ADAPTATION_BUDGET, help="env steps the retraining may use"),
     seed: int = typer.Option(0),
-    upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from (origin methods)"),
-    after: Optional[str] = typer.Option(None, help="the plan context: the options (or adapted entries) run before UPSTREAM in the plan, "
+    upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from (origin methods), "
+                                                              "by its name or its id (`retread zoo list`)"),
+    after: Optional[str] = typer.Option(None, help="the plan context: the options (or adapted entries, by name or id) run before UPSTREAM in the plan, "
                                                    "comma-separated, e.g. reach,grasp,lift: the adapter trains from where "
                                                    "the plan really leaves them"),
-    then: Optional[str] = typer.Option(None, help="the options (or adapted entries) run after DOWNSTREAM in the plan, "
+    then: Optional[str] = typer.Option(None, help="the options (or adapted entries, by name or id) run after DOWNSTREAM in the plan, "
                                                   "comma-separated, e.g. place (rm-suffix-finetune: UPSTREAM is trained "
                                                   "to end where they all succeed)"),
     measure_episodes: int = typer.Option(DEFAULT_MEASURE_EPISODES, help="episodes to measure pair success before and after"),
@@ -307,11 +308,12 @@ def adapt_cmd(
     library = Library.of(domain)
     context = parse_context(library, after) if after else None
     rest = parse_context(library, then, "--then") if then else None
+    upstream_variant = library.variant_name(upstream_variant)  # an id: the long name the zoo keys it by
     result = adapter.adapt(library, upstream, downstream, budget, seed=seed, upstream_variant=upstream_variant,
                            context=context, measure_episodes=measure_episodes, force=force, progress=sys.stdout.isatty(),
                            then=rest)
     state = "converged" if result.converged else "NOT converged (kept as partial, never used as converged)"
-    console.print(f"{result.variant}: {state}, {result.samples} samples{' (cached)' if result.cached else ''}")
+    console.print(f"{result.variant} (id {result.entry.id}): {state}, {result.samples} samples{' (cached)' if result.cached else ''}")
     for when in ("before", "after"):
         q = getattr(result, when)
         console.print(f"  {when:6s} predicted {_pct(q['predicted'])}  measured {_interval(q['measured'])}  ({q['verdict']})")
@@ -447,12 +449,13 @@ def zoo_list_cmd(domain: Optional[str] = typer.Option(None, "--domain", "-d", he
     from retread.skills.zoo import list_entries
 
     table = Table(title="retread zoo")
-    for col in ("domain", "name", "kind", "steps", "samples to conv.", "own-origin success"):
+    for col in ("domain", "name", "id", "kind", "steps", "samples to conv.", "own-origin success"):
         table.add_column(col)
     for name in [domain] if domain else domain_names():
         for entry in list_entries(get_domain(name).zoo_dir):
             m = entry.manifest
-            table.add_row(name, entry.name, m.get("kind", "?"), str(m["steps"]), str(m.get("samples_to_convergence")),
+            adapted_id = entry.id if m.get("kind") == "adapted" else ""
+            table.add_row(name, entry.name, adapted_id, m.get("kind", "?"), str(m["steps"]), str(m.get("samples_to_convergence")),
                           _interval(m["success_own_origin"]))
     console.print(table)
 

@@ -24,7 +24,7 @@ from retread.adaptation.adapters import get_adapter, pair_label
 from retread.adaptation.library import Library
 from retread.defaults import DEFAULT_DOMAIN
 from retread.domains import domain_names
-from retread.domains.training import default_run_dir
+from retread.domains.training import adaptation_run_dir
 from retread.experiments.evaluation.ledger import Ledger
 from retread.experiments.evaluation.protocol import load_report, sequence_label
 
@@ -245,7 +245,7 @@ def origin_samples(library: Library, manifest: dict) -> tuple[int, bool] | None:
     if library.has(downstream, origin):
         m = library.entry(downstream, origin).manifest
         return spent(m), m["converged"]
-    state = committed_checkpoints(library.domain.name).get(str(default_run_dir(library.domain, origin, manifest["seed"])))
+    state = committed_checkpoints(library.domain.name).get(str(adaptation_run_dir(library.domain, origin, manifest["seed"])))
     return (state["steps"], False) if state else None
 
 
@@ -315,7 +315,7 @@ def reuse_section(library: Library) -> list[str]:
 
 
 def unfinished_section(library: Library) -> list[str]:
-    names = {e.manifest["name"] for e in library.entries()}
+    names = {name for e in library.entries() for name in (e.name, e.id)}  # a run folder is named by either
     rows = []
     for run, state in committed_checkpoints(library.domain.name).items():
         if re.sub(r"-seed\d+$", "", Path(run).name) in names:

@@ -5,19 +5,21 @@ from __future__ import annotations
 
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 import retread.adaptation.adapters as adapters_module
-from retread.adaptation.adapters import ADAPTERS, PairToAdapt, get_adapter, pair_label, parse_context
+from retread.adaptation.adapters import CHAIN_SUCCESS, ADAPTERS, PairToAdapt, get_adapter, pair_label, parse_context
 from retread.adaptation.goals import centroid_goal, density_goal, median_goal
 from retread.adaptation.library import Library
 from retread.adaptation.selection import PlanModel, cached_in_plan, plan_context, repair, repair_plan
 from retread.composability.distance import pose_distance
 from retread.domains import get_domain
+from retread.domains.training import adaptation_run_dir
 from retread.errors import RetreadError
+from retread.skills.zoo import short_id
 from tiny import tiny_config
 
 DOMAIN = "kinematic"
@@ -116,7 +118,8 @@ def test_a_longer_context_is_rolled_out_and_a_downstream_method_trains_from_wher
     assert manifest["context"] == [["grasp", None], ["lift", None]] and "--after grasp,lift" in manifest["command"]
     assert {"grasp", "lift", "carry", "place"} <= set(manifest["parents"])
     assert pair_label(library, manifest) == "grasp→lift→carry→place"
-    with np.load(f"runs/{DOMAIN}/{adapted.variant}-seed0/start_pools.npz") as pools:
+    run_dir = adaptation_run_dir(library.domain, adapted.variant, 0)
+    with np.load(run_dir / "start_pools.npz") as pools:
         carry_ends = pools["upstream_ends"]
     starts = library.record("place", adapted.variant).origin.states
     assert np.all(cKDTree(carry_ends).query(starts)[0] < 1e-9)  # every place episode started where carry really ended
@@ -124,7 +127,6 @@ def test_a_longer_context_is_rolled_out_and_a_downstream_method_trains_from_wher
                                         log=lambda _: None)
     assert again.cached and again.variant == adapted.variant
     # a resume reuses the saved states only if the same policies made them
-    run_dir = Path(f"runs/{DOMAIN}/{adapted.variant}-seed0")
     ctx = PairToAdapt(library, library.record("carry"), library.record("place"), 0, context=context)
     said = []
     assert np.array_equal(ctx.start_pools(run_dir, "downstream", 3, log=said.append).upstream_ends, carry_ends) and not said
@@ -172,6 +174,39 @@ def test_repair_runs_result_methods_in_the_plans_context(library, tiny):
     get_adapter("rm-median").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
     again = repair(library, pairs, "rm-median", TINY_BUDGET, train=False, log=lambda _: None)
     assert again.missing and again.missing[0].endswith("--after lift")
+
+
+@needs_zoo
+def test_chain_finetune_trains_from_the_plans_starts_and_judges_its_bar_on_starts_it_never_trained_from(library, tiny,
+                                                                                                         tmp_path):
+    adapter = get_adapter("chain-finetune")
+    pair = PairToAdapt(library, library.record("grasp"), library.record("lift"), 0, library.oracle(), None,
+                       (("reach", None),))
+    adapter.prepare(pair, tmp_path / "run", 60, log=lambda _: None)
+    pool = pair.pools.upstream_ends  # where grasp really ends after live reaches
+    job = adapter.job(pair)
+    trained = job.make_env("train").start.parts[0].states  # the mix: the plan's starts and the own origin
+    judged = job.make_env("eval").start.states
+    assert len(trained) + len(judged) == len(pool) and 0.15 < len(judged) / len(pool) < 0.45
+    assert not any(np.any(np.all(trained == row, axis=1)) for row in judged)
+    adapted = adapter.adapt(library, "grasp", "lift", TINY_BUDGET, context=(("reach", None),), measure_episodes=2,
+                            log=lambda _: None)
+    assert adapted.variant == "lift__chain-finetune__reach-grasp-lift"
+    config = yaml.safe_load((adaptation_run_dir(library.domain, adapted.variant, 0) / "config.yml").read_text())
+    assert config["success_threshold"] == CHAIN_SUCCESS  # the in-context bar, not the option's YAML
+
+
+@needs_zoo
+def test_a_method_trained_in_context_repairs_every_pair_left_to_right_composable_or_not(library, tiny):
+    from retread.planning.predict import predict
+
+    pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream in ("reach", "grasp")]
+    for p in pairs:
+        p.verdict = "composable"
+    planned = repair(library, pairs, "chain-finetune", 50_000, train=False, log=lambda _: None)
+    grasp = "grasp__chain-finetune__reach-grasp"
+    assert planned.variants == {"grasp": grasp, "lift": f"lift__chain-finetune__reach-{grasp}-lift"}
+    assert planned.missing[1].endswith(f"--upstream-variant {grasp} --after reach")
 
 
 def _pretend_converged(entry, measured_after: float | None = None):
@@ -222,13 +257,13 @@ def test_an_unconverged_adaptation_waits_under_partial_and_moves_to_adapted_once
 
     monkeypatch.setattr(adapters_module, "option_config", succeeding_above(2.0))
     failed = adapter.adapt(library, "reach", "grasp", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
-    partial = tmp_path / "zoo" / "partial" / failed.variant
+    partial = tmp_path / "zoo" / "partial" / short_id(failed.variant)
     assert not failed.converged and failed.entry.path == partial and library.entry("grasp", failed.variant).path == partial
     assert adapter.reusable(library, "reach", "grasp", None, TINY_BUDGET) is not None  # final within its budget
     monkeypatch.setattr(adapters_module, "option_config", succeeding_above(0.0))
     resumed = adapter.adapt(library, "reach", "grasp", 2 * TINY_BUDGET, measure_episodes=2, log=lambda _: None)
     assert resumed.converged and resumed.samples > TINY_BUDGET  # continued from the run's checkpoint
-    assert resumed.entry.path == tmp_path / "zoo" / "adapted" / failed.variant and not partial.exists()
+    assert resumed.entry.path == tmp_path / "zoo" / "adapted" / short_id(failed.variant) and not partial.exists()
 
 
 def _own_zoo(tmp_path) -> Library:

@@ -30,6 +30,7 @@ from retread.experiments.evaluation.protocol import (
     prefix_success,
 )
 from retread.planning.predict import predict
+from retread.skills.zoo import short_id
 from tiny import tiny_config
 
 DOMAIN = "kinematic"
@@ -240,7 +241,7 @@ def test_adapted_variant_starts_from_its_origin_set(tmp_path, monkeypatch):
     kw = {"chain": ("carry", "place"), "variants": ["rm-centroid"], "budget": 400, "sets": 1, "log": lambda _: None}
     first = run(zoo, tmp_path / "a.sqlite", train_missing=True, **kw)
     variant = "carry__rm-centroid__carry-place"
-    manifest_path = zoo / "partial" / variant / "manifest.json"
+    manifest_path = zoo / "partial" / short_id(variant) / "manifest.json"
     assert manifest_path.exists()  # trained because it was missing; not converged, so published under partial/
     assert first.models["rm-centroid"]["carry"]["variant"] is None  # not converged: never used
     manifest = json.loads(manifest_path.read_text())

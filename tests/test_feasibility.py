@@ -95,6 +95,7 @@ from retread.adaptation.adapters import get_adapter  # noqa: E402
 from retread.adaptation.library import Library  # noqa: E402
 from retread.adaptation.selection import PlanModel, candidates  # noqa: E402
 from retread.domains import get_domain  # noqa: E402
+from retread.domains.training import adaptation_run_dir  # noqa: E402
 from retread.errors import RetreadError  # noqa: E402
 from retread.planning.predict import predict  # noqa: E402
 from tiny import tiny_config  # noqa: E402
@@ -133,7 +134,7 @@ def test_the_suffix_method_fine_tunes_the_upstream_against_the_rest_of_the_plan_
         {o: library.entry(o).manifest["files"]["model.zip"] for o in ("grasp", "lift", "carry", "place")}
     for when in ("before", "after"):  # the pair as the plan runs it, and the pair with the rest of the plan after it
         assert manifest[when]["measured"]["n"] == 3 and manifest[when]["suffix_measured"]["n"] == 3
-    with np.load(f"runs/kinematic/{adapted.variant}-seed0/suffix_rollouts.npz") as saved:
+    with np.load(adaptation_run_dir(library.domain, adapted.variant, 0) / "suffix_rollouts.npz") as saved:
         assert len(saved["downstream_starts"]) == len(saved["success"]) > 0 and len(saved["made_from"]) == 4
     assert adapter.adapt(library, "lift", "carry", 400, context=context, then=then, measure_episodes=3,
                          log=lambda _: None).cached

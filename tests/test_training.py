@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from retread.domains import get_domain
+from retread.domains.base import BroadInit, OwnOrigin
 from retread.domains.training import option_config, option_job, reprobe
 from retread.errors import RetreadError
+from retread.skills.config import resolve
 from retread.skills.rollout import SOURCE_CODES
 from retread.skills.samples import SampleSet
 from retread.skills.training import train
@@ -179,3 +181,24 @@ def test_reprobe_replaces_only_the_probe_episodes(tmp_path):
 
     with pytest.raises(RetreadError, match="retread train carry"):
         reprobe(domain, "carry", 12, zoo=tmp_path)
+
+
+def test_a_broad_start_fraction_trains_that_share_from_the_probe_stager_and_judges_from_the_origin_alone():
+    from retread.domains.training import independent_job
+
+    domain = get_domain("kinematic")
+    config = option_config(domain, "reach")
+    assert isinstance(independent_job(domain, "reach", config).make_env("train").start, OwnOrigin)
+    config.broad_start_fraction = 0.25
+    job = independent_job(domain, "reach", config)
+    train_start = job.make_env("train").start
+    assert [type(p) for p in train_start.parts] == [OwnOrigin, BroadInit]
+    assert np.allclose(train_start.weights, [0.75, 0.25])
+    assert isinstance(job.make_env("eval").start, OwnOrigin)
+
+
+def test_a_broad_start_fraction_outside_zero_to_one_is_refused(tmp_path):
+    path = tmp_path / "h.yml"
+    path.write_text("default: {broad_start_fraction: 1.5}\n")
+    with pytest.raises(RetreadError, match="broad_start_fraction"):
+        resolve(path, "reach")

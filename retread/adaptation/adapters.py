@@ -4,6 +4,8 @@
 
 - ``origin``          (paper) new o_j trained from states where o_i really ends (R_i): O'_j >= R_i
 - ``origin-finetune`` (ours)  o_j warm-started, trained from a mix of R_i and its own origin
+- ``chain-finetune``  (ours)  origin-finetune in the plan's context, every pair, held to a 98 % bar judged on
+                            held-out starts where the plan really starts o_j
 - ``rm-centroid``     (paper) new o_i trained to end at the O_j sample nearest O_j's centroid
 - ``rm-median``       (paper abstract) ... at the medoid of O_j
 - ``rm-density``      (paper) ... at the O_j sample with the most neighbours
@@ -47,7 +49,7 @@ from retread.composability.sets import OptionRecord
 from retread.defaults import DEFAULT_MEASURE_EPISODES
 from retread.domains.base import Mixture, OwnOrigin, StatePool
 from retread.domains.chain import chain_end_states, measure_chain, suffix_samples
-from retread.domains.training import default_run_dir, option_config, option_job
+from retread.domains.training import adaptation_run_dir, option_config, option_job
 from retread.errors import RetreadError, choose, validated
 from retread.registrations import remember
 from retread.skills.features import FeatureView
@@ -101,6 +103,13 @@ BEST_SHARE = 0.1
 # Chain rollouts that give a context's states: enough distinct starts to train from (Kinova3, reach → grasp →
 # lift → carry: 2 min, 234 carry ends). Kept with the run, not in the cache key: a change affects new runs only.
 CONTEXT_ROLLOUTS = 300
+# chain-finetune's bar, in the chain: five steps at 90 % give a 59 % task, a 90 % task needs ~98 % at each step
+CHAIN_SUCCESS = 0.98
+# share of the plan's starts chain-finetune never trains from and judges its bar on: judged on the starts it trained
+# from, the Kinova3 grasp after reach passed 98 % over 200 and then measured 92.5 % after live reaches (95.5 % before)
+HELD_OUT = 0.3
+# its context rollouts: ~700 starts to train from and ~300 held out, so the 200-episode confirmation redraws few
+CHAIN_ROLLOUTS = 1000
 
 
 def context_names(context: Context) -> list[str]:
@@ -125,11 +134,13 @@ def as_context(value) -> Context | None:
 
 
 def parse_context(library: Library, names: str, flag: str = "--after") -> Context:
-    """``lift`` -> (("lift", None),); ``reach,grasp,lift__origin__grasp-lift`` -> the three, the last an adapted entry."""
+    """``lift`` -> (("lift", None),); ``reach,grasp,lift__origin__grasp-lift`` -> the three, the last an adapted entry,
+    which may be given by its id instead: the context holds its long name, so names built from it do not depend on
+    which the user typed."""
     context = []
     for name in (n.strip() for n in names.split(",")):
-        option = name.split("__", 1)[0]
-        variant = None if name == option else name
+        variant = None if name in library.domain.option_names else library.variant_name(name)
+        option = variant.split("__", 1)[0] if variant else name
         entry = library.entry(option, variant)  # an unknown option or entry: the error names the fix
         if entry.option != option:
             raise RetreadError(f"{flag} {name}: that entry is an adaptation of {entry.option}, not of {option}")
@@ -278,6 +289,11 @@ class Adapter(ABC):
     retrains: str  # "upstream" or "downstream"
     warm_starts = False  # True: continues the retrained option's own policy instead of starting from scratch
     plans_ahead = False  # True: trained against the options after the downstream too (``then``)
+    # True (a downstream method): trained from where the plan's context and the upstream really leave it, and run on
+    # every pair of the plan, composable or not, left to right (the step's measured success in the chain is the bar)
+    in_context = False
+    success_threshold: float | None = None  # the bar its convergence is judged by (None: the option's YAML)
+    context_rollouts = CONTEXT_ROLLOUTS  # prefix runs its start states come from
 
     @abstractmethod
     def job(self, pair: PairToAdapt) -> TrainingJob:
@@ -318,7 +334,7 @@ class Adapter(ABC):
                            library.oracle(seed=seed), upstream_variant, context, then=then)
         check_adjacent(pair)
         retrained = self.retrained(upstream, downstream)
-        config = option_config(domain, retrained, total_steps=budget, seed=seed)
+        config = option_config(domain, retrained, total_steps=budget, seed=seed, success_threshold=self.success_threshold)
         minimum = int(config.algo_kwargs.get("learning_starts", 100)) + config.eval_every
         if budget < minimum:
             raise RetreadError(
@@ -335,9 +351,9 @@ class Adapter(ABC):
             return Adaptation(self.name, upstream, downstream, m["option"], variant, m["steps"], m["converged"], m["curve"],
                               before, after, cached, cached=True, note="reused from the zoo",
                               upstream_variant=upstream_variant, context=context, then=then)
-        run_dir = default_run_dir(domain, variant, seed)
+        run_dir = adaptation_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
-            self.prepare(pair, run_dir, min(config.result_episodes, CONTEXT_ROLLOUTS), log)
+            self.prepare(pair, run_dir, min(config.result_episodes, self.context_rollouts), log)
             before = self._pair_quality(pair, library, upstream, downstream, None, measure_episodes, seed)
             log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
             result = TrainResult.from_run(run_dir)
@@ -500,9 +516,28 @@ class OriginFinetuneAdapter(Adapter):
     name, retrains, warm_starts = "origin-finetune", "downstream", True
 
     def job(self, pair):
-        start = Mixture([(pair.upstream_ends, 0.5), (OwnOrigin(), 0.5)])
-        return option_job(pair.domain, pair.downstream.name, start=start, judged_from=pair.upstream_ends,
+        return self.finetune_job(pair, pair.upstream_ends, pair.upstream_ends)
+
+    def finetune_job(self, pair: PairToAdapt, trained_from: StatePool, judged_from: StatePool) -> TrainingJob:
+        start = Mixture([(trained_from, 0.5), (OwnOrigin(), 0.5)])
+        return option_job(pair.domain, pair.downstream.name, start=start, judged_from=judged_from,
                           warm_start=pair.library.entry(pair.downstream.name).path / "model.zip")
+
+
+class ChainFinetuneAdapter(OriginFinetuneAdapter):
+    """Chain-finetune (ours): origin-finetune where the plan really starts the downstream, to 98 % on held-out starts.
+
+    The starts are the ends of live runs of the plan so far (``--after`` the options before the upstream, each as
+    already repaired); :data:`HELD_OUT` of them are never trained from, and the bar is judged on those, so that it
+    measures the chain rather than the starts the policy has practised. Run on every pair of a plan, left to right.
+    """
+
+    name, in_context, success_threshold, context_rollouts = "chain-finetune", True, CHAIN_SUCCESS, CHAIN_ROLLOUTS
+
+    def job(self, pair):
+        ends = pair.pools.upstream_ends
+        held = np.random.default_rng(pair.seed + 558).random(len(ends)) < HELD_OUT
+        return self.finetune_job(pair, StatePool(ends[~held]), StatePool(ends[held]))
 
 
 class GoalSampleAdapter(Adapter):
@@ -591,6 +626,7 @@ ADAPTERS: dict[str, Adapter] = {
     for a in (
         OriginAdapter(),
         OriginFinetuneAdapter(),
+        ChainFinetuneAdapter(),
         GoalSampleAdapter("rm-centroid"),
         GoalSampleAdapter("rm-median"),
         GoalSampleAdapter("rm-density"),

@@ -14,7 +14,7 @@ from retread.domains.base import Domain, OptionEnv
 from retread.errors import RetreadError
 from retread.skills.checkpoint import check_spaces
 from retread.skills.option import Option, SB3Policy
-from retread.skills.zoo import ZooEntry, entry_dir, list_entries, locate_entry, read_entry
+from retread.skills.zoo import ZooEntry, entry_dir, list_entries, locate_entry, read_entry, resolve_variant
 
 
 @dataclass
@@ -34,11 +34,18 @@ class Library:
     def root(self) -> Path:
         return Path(self.zoo) if self.zoo is not None else self.domain.zoo_dir
 
+    def variant_name(self, variant: str | None) -> str | None:
+        """The long name of an adapted entry a user may name by its id (:func:`~retread.skills.zoo.resolve_variant`)."""
+        return resolve_variant(self.root, variant, self.domain.name) if variant else None
+
     def entry_path(self, option: str, variant: str | None = None) -> Path:
-        return entry_dir(self.root, option, variant)
+        return entry_dir(self.root, option, self.variant_name(variant))
 
     def has(self, option: str, variant: str | None = None) -> bool:
-        return (self.entry_path(option, variant) / "manifest.json").exists()
+        try:
+            return (self.entry_path(option, variant) / "manifest.json").exists()
+        except RetreadError:  # an id no entry has
+            return False
 
     def entry(self, option: str, variant: str | None = None) -> ZooEntry:
         if option not in self.domain.option_names:
@@ -46,7 +53,7 @@ class Library:
                 f"the plan needs option {option!r}, which domain {self.domain.name!r} does not define; "
                 f"it defines {', '.join(self.domain.option_names)}"
             )
-        path = locate_entry(self.root, option, variant, self.domain.name)
+        path = locate_entry(self.root, option, self.variant_name(variant), self.domain.name)
         known = self._verified.get(path)
         if known is None or known[0] != _signature(path, known[1]):
             entry = read_entry(path)
@@ -103,7 +110,7 @@ class ZooOption(Option):
 
 
 def load_option(domain: str, option: str, variant: str | None = None) -> ZooOption:
-    """``option`` of ``domain`` as the zoo holds it, or its adapted entry ``variant``.
+    """``option`` of ``domain`` as the zoo holds it, or its adapted entry ``variant`` (its long name or its id).
 
     Every file of the entry is checked against the SHA-256 its manifest records. Nothing is simulated: the policy
     keeps the spaces it was trained with, and :meth:`ZooOption.make_env` builds the env when one is wanted.

@@ -3,7 +3,8 @@
 ``method="auto"`` is the plan-level repair (:func:`repair_plan`): it chooses what
 to retrain from the predicted success of the whole task, the weakest link first,
 until the prediction reaches a target. A method named by the caller adapts, left
-to right, each pair the oracle calls not composable, with that method alone.
+to right, each pair the oracle calls not composable (every pair, for a method trained in context), with that
+method alone.
 
 A method that retrains the upstream is run in the plan's context: the upstream
 learns from where the options before it really leave it. A converged adaptation
@@ -57,8 +58,11 @@ def estimated_cost(library: Library, adapter: Adapter, pair: PairPrediction) -> 
 
 
 def chain_of(adapter: Adapter, upstream_variant: str | None, context: Context | None):
-    """What ``adapter`` chains from in the plan: an adapted upstream (downstream methods) or the context (result methods)."""
-    return (None, context) if adapter.retrains == "upstream" else (upstream_variant, None)
+    """What ``adapter`` chains from in the plan: an adapted upstream (downstream methods; both, for one trained in
+    context) or the context (result methods)."""
+    if adapter.retrains == "upstream":
+        return None, context
+    return upstream_variant, context if adapter.in_context else None
 
 
 def cached_in_plan(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None,
@@ -95,7 +99,7 @@ def context_note(made_in: Context | None, chain: Context | None) -> str:
 def repair(library: Library, pairs: list[PairPrediction], method: str, budget: int, *, seed: int = 0,
            measure_episodes: int = 100, train: bool = True, target: float = DEFAULT_TARGET, log=print) -> Repair:
     """Repair the plan whose adjacent pairs are ``pairs``: :func:`repair_plan` for ``auto``, else adapt, left to
-    right, each pair the oracle calls not composable with ``method``.
+    right, each pair the oracle calls not composable (every pair, for a method trained in context) with ``method``.
 
     With ``train=False`` nothing is trained: for a named method, an adaptation the zoo cannot supply goes into
     ``missing`` as the command that makes it, and later pairs are named as if it had converged; ``auto`` then
@@ -111,7 +115,7 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
         return out
     adapter = get_adapter(method)
     for position, pair in enumerate(pairs):
-        if pair.verdict == "composable":
+        if pair.verdict == "composable" and not adapter.in_context:
             continue
         upstream_variant = out.variants.get(pair.upstream)
         context = plan_context(pairs, position, out.variants)

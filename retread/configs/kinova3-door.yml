@@ -31,6 +31,10 @@ default:
 
 # from scratch, for the handle (the reuse baseline: the cup's reach and grasp load here as they are)
 reach:
+  # from home the hand is ~50 cm from the lever and must turn ~90 deg from the cup's top-down approach: from home
+  # alone both the reused and the fresh run stayed at 0 % (40k and 30k steps); half the episodes start on the way
+  # to the lever (reach_probe), judged from home alone
+  broad_start_fraction: 0.5
   # --reuse kinova3: updating from the first step (learning_starts 0) wrecked the cup's reach here -- its critic
   # knows the cup's reward, and 20k steps later the hand ended ~1 m from the lever (eval 0 % at 10k and 20k);
   # the cup's policy first fills the buffer with approaches to the lever, then learning starts

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from retread.defaults import RUNS_DIR
-from retread.domains.base import BroadInit, Domain, OptionTask, OwnOrigin, StartDistribution
+from retread.domains.base import BroadInit, Domain, Mixture, OptionTask, OwnOrigin, StartDistribution
 from retread.errors import RetreadError, validated
 from retread.skills.config import TrainConfig, resolve
 from retread.skills.io import exclusive_dir
@@ -13,7 +13,7 @@ from retread.skills.option import SB3Policy
 from retread.skills.rollout import SOURCE_CODES, merge_sets
 from retread.skills.samples import SampleSet
 from retread.skills.training import TrainingJob, TrainResult, probe_set, train
-from retread.skills.zoo import ZooEntry, library_versions, locate_entry, publish, read_entry
+from retread.skills.zoo import ZooEntry, library_versions, locate_entry, named_dir, publish, read_entry, resolve_variant
 
 
 def option_job(
@@ -39,12 +39,27 @@ def option_job(
     return TrainingJob(option, domain.name, domain.layout, make_env, warm_start)
 
 
+def independent_job(domain: Domain, option: str, config: TrainConfig, warm_start: Path | None = None) -> TrainingJob:
+    """``option`` trained from its own origin, or a ``broad_start_fraction`` of its episodes from its probe stager;
+    judged from its origin alone either way, which is where the plan starts it."""
+    broad = config.broad_start_fraction
+    start = Mixture([(OwnOrigin(), 1.0 - broad), (BroadInit(), broad)]) if broad else None
+    return option_job(domain, option, start=start, judged_from=OwnOrigin(), warm_start=warm_start)
+
+
 def option_config(domain: Domain, option: str, **overrides) -> TrainConfig:
     return resolve(domain.config_path, option, **overrides)
 
 
 def default_run_dir(domain: Domain, name: str, seed: int) -> Path:
     return RUNS_DIR / domain.name / f"{name}-seed{seed}"
+
+
+def adaptation_run_dir(domain: Domain, name: str, seed: int) -> Path:
+    """The run folder of the adaptation ``name`` (its long name): ``runs/<domain>/<name>-seed<seed>`` if a run made
+    before ids is there (committed checkpoints of partial entries resume from it), else named by its short id,
+    as its zoo entry is (:func:`~retread.skills.zoo.named_dir`)."""
+    return named_dir(RUNS_DIR / domain.name, name, f"-seed{seed}")
 
 
 @validated(unchecked=("domain",))
@@ -62,7 +77,7 @@ def train_independent(
     progress: bool = True,
     log=print,
 ) -> tuple[TrainResult, ZooEntry | None]:
-    """Train ``option`` from its own origin stager (the paper's independent training).
+    """Train ``option`` from its own origin stager (the paper's independent training; see :func:`independent_job`).
 
     ``reuse``: another domain whose zoo entry of the same option the policy starts from (its
     ``finetune_kwargs`` apply), so a skill trained on one task is carried to another instead of trained anew;
@@ -80,7 +95,7 @@ def train_independent(
     run_dir = run_dir or default_run_dir(domain, name, config.seed)
     result = TrainResult.from_run(run_dir) if force else None  # publishing refused a finished run: --force takes it as it is
     if result is None or not (result.converged or result.steps >= config.total_steps):
-        result = train(option_job(domain, option, warm_start=warm_start), config, run_dir, resume=resume,
+        result = train(independent_job(domain, option, config, warm_start), config, run_dir, resume=resume,
                        progress=progress, log=log)
     entry = None
     if publish_to_zoo:
@@ -103,9 +118,11 @@ def reprobe(domain: Domain, option: str, episodes: int | None = None, *, variant
     The probes only feed the competence model, so a broader probe stager needs
     rollouts, not retraining. The result episodes are kept; the manifest says
     which command made the new probes. ``variant`` names an adapted entry of
-    ``option``. Returns the entry and the new probe episodes.
+    ``option``, by its long name or its id. Returns the entry and the new probe episodes.
     """
-    path = locate_entry(zoo or domain.zoo_dir, option, variant, domain.name)
+    zoo = zoo or domain.zoo_dir
+    variant = resolve_variant(zoo, variant, domain.name) if variant else None  # an id: the long name it stands for
+    path = locate_entry(zoo, option, variant, domain.name)
     entry = read_entry(path)
     if entry.option != option:
         raise RetreadError(f"{variant!r} is an adaptation of {entry.option}, not of {option}")

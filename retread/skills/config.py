@@ -31,6 +31,7 @@ _RANGES = {
     "success_threshold": (finite, 0.0, 1.0), "checkpoint_every": (whole, 1, MAX_STEPS),
     "result_episodes": (whole, 1, MAX_EPISODES), "probe_episodes": (whole, 0, MAX_EPISODES),
     "torch_threads": (whole, 1, 1024), "n_envs": (whole, 1, 1024), "reward_scale": (finite, 1e-9, 1e9),
+    "broad_start_fraction": (finite, 0.0, 1.0),
 }
 
 
@@ -51,6 +52,10 @@ class TrainConfig:
     # SAC's reward-scale hyperparameter (Haarnoja et al. 2018): the learner sees reward * reward_scale.
     # The option's reward itself (paper eq. 1, +1000 at TERM) is unchanged and so is what counts as success.
     reward_scale: float = 1.0
+    # share of an independent option's training episodes started from its probe stager (broad INIT) instead of its
+    # origin: a far origin (door reach: home, ~50 cm from the lever) rarely ends near TERM early in training, so the
+    # last centimetres are seldom seen; convergence and the result set are still judged from the origin alone
+    broad_start_fraction: float = 0.0
     algo_kwargs: dict = field(default_factory=dict)
     policy_kwargs: dict = field(default_factory=dict)
     # on top of algo_kwargs when the run warm-starts from a trained policy (origin-finetune): a random

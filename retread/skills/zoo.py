@@ -1,18 +1,24 @@
 """The zoo: trained options shipped with their sets and a manifest of how they were made.
 
 An entry is a folder ``zoo/<domain>/<option>/`` (independent options),
-``zoo/<domain>/adapted/<name>/`` (converged adaptations) or
-``zoo/<domain>/partial/<name>/`` (adaptations that used their budget without
+``zoo/<domain>/adapted/<id>/`` (converged adaptations) or
+``zoo/<domain>/partial/<id>/`` (adaptations that used their budget without
 converging: kept for their measurements and so that ``auto`` does not retry
 them, but not package data; a larger ``--budget`` resumes one from its run's
 checkpoint under ``runs/``), holding ``model.zip``, ``origin.npz``,
 ``result.npz``, ``episodes.npz``, ``config.yml`` and ``manifest.json``
 (command, seed, steps, samples to convergence, success with interval, library
 versions, SHA-256 of every file). Loading verifies the hashes.
+
+An adaptation's name (:meth:`~retread.adaptation.adapters.Adapter.variant`) nests the names of the entries it
+chains from and outgrows a folder name (255 bytes) a few steps into a plan, so its folder is named by its
+:func:`short_id`; the manifest keeps the name, by which the code keys everything. Entries published before ids
+stay in folders named by the name.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import platform
 import shutil
@@ -26,6 +32,7 @@ from retread.skills.samples import SampleSet
 
 ADAPTED, PARTIAL = "adapted", "partial"  # the folders of converged and of unconverged adaptations
 ARTIFACTS = ("model.zip", "origin.npz", "result.npz", "episodes.npz", "config.yml")
+NAME_MAX = 255  # bytes in one folder name (Linux, macOS): os.stat fails with ENAMETOOLONG on a longer one
 VERSIONED = ("retread", "robosuite", "mujoco", "stable-baselines3", "torch", "gymnasium", "numpy", "gtpyhop")
 
 
@@ -47,6 +54,11 @@ class ZooEntry:
     @property
     def name(self) -> str:
         return self.manifest["name"]
+
+    @property
+    def id(self) -> str:
+        """The short id a user may give in place of :attr:`name` (an independent option's is its name)."""
+        return self.manifest.get("id") or short_id(self.name)
 
     @property
     def option(self) -> str:
@@ -103,26 +115,60 @@ class ZooEntry:
         )
 
 
+def short_id(name: str) -> str:
+    """``<option>-<method>-<6 hex of SHA-256 of name>`` for an adaptation's long ``name``, which holds ``__``; any
+    other name (an independent option, or an id already) as it is."""
+    if "__" not in name:
+        return name
+    option, method = name.split("__")[:2]
+    return f"{option}-{method}-{hashlib.sha256(name.encode()).hexdigest()[:6]}"
+
+
+def named_dir(parent: Path, name: str, suffix: str = "") -> Path:
+    """``parent/<name><suffix>`` if that folder exists (made before ids: it stays where it is), else
+    ``parent/<short id><suffix>``. A folder name over :data:`NAME_MAX` bytes is never looked for: it cannot exist,
+    and os.stat raises ENAMETOOLONG on it."""
+    legacy = f"{name}{suffix}"
+    if len(legacy.encode()) <= NAME_MAX and (parent / legacy).exists():
+        return parent / legacy
+    return parent / f"{short_id(name)}{suffix}"
+
+
 def entry_dir(root: Path, option: str, variant: str | None = None) -> Path:
-    """Where ``option`` (or its adapted ``variant``) lives in the zoo at ``root``; an adaptation in neither folder
-    is looked for under ``adapted/``."""
+    """Where ``option`` (or its adapted ``variant``, by its long name) lives in the zoo at ``root``; an adaptation
+    in neither folder is looked for under ``adapted/``."""
     if variant is None:
         return root / option
     for folder in (ADAPTED, PARTIAL):
-        if (root / folder / variant / "manifest.json").exists():
-            return root / folder / variant
-    return root / ADAPTED / variant
+        path = named_dir(root / folder, variant)
+        if (path / "manifest.json").exists():
+            return path
+    return named_dir(root / ADAPTED, variant)
 
 
 def adapted_dir(root: Path, variant: str, converged: bool) -> Path:
     """Where an adaptation is published: under ``adapted/`` if it converged, else under ``partial/``."""
-    return root / (ADAPTED if converged else PARTIAL) / variant
+    return named_dir(root / (ADAPTED if converged else PARTIAL), variant)
 
 
 def adapted_manifests(root: Path) -> list[Path]:
     """The ``manifest.json`` of every adaptation in the zoo at ``root``, converged or not, by name."""
     return sorted((m for folder in (ADAPTED, PARTIAL) for m in (Path(root) / folder).glob("*/manifest.json")),
                   key=lambda m: m.parent.name)
+
+
+def resolve_variant(root: Path, variant: str, domain: str | None = None) -> str:
+    """The long name of the adapted entry of the zoo at ``root`` that a user named by ``variant``, its long name or
+    its id: the code keys variants, caches and contexts by the long name, whichever form was typed."""
+    if "__" in variant:
+        return variant
+    for manifest in adapted_manifests(root):
+        entry = read_entry(manifest.parent, verify=False)
+        if entry.id == variant:
+            return entry.name
+    domain = domain or Path(root).name
+    raise RetreadError(f"{variant!r} is not the id of an adapted entry in {root}; `retread zoo list --domain {domain}` "
+                       "lists each entry's id")
 
 
 def locate_entry(root: Path, option: str, variant: str | None, domain: str) -> Path:
@@ -215,5 +261,7 @@ def publish(run_dir: Path, dest: Path, manifest: dict, *, force: bool = False) -
         "files": files,
     }
     full.setdefault("name", full["option"])
+    if full.get("kind") == "adapted":
+        full["id"] = short_id(full["name"])
     write_json_atomic(dest / "manifest.json", full)
     return ZooEntry(dest, full)

@@ -144,12 +144,20 @@ def reach_origin(sim: Kinova3DoorSimulator, rng: np.random.Generator) -> None:
 
 
 def reach_probe(sim: Kinova3DoorSimulator, rng: np.random.Generator) -> None:
-    """Open gripper anywhere between the arm and the lever: 4-30 cm out of the door, +-15 cm along and across
-    the lever, approach axis up to 60 deg off the door's normal, rolled +-90 deg."""
+    """Open gripper anywhere on the way to the lever: one drawn share of the way scales the hand's offset from the
+    grasp point (from 5 mm outside TERM to 30 cm out of the door, +-15 cm along and across the lever), the approach
+    axis's tilt off the door's normal (up to 60 deg) and the roll about it (up to +-90 deg) together.
+
+    Scaling them together puts as many probes in the last few centimetres, nearly lined up, as far out and badly
+    turned: the hand from home (reach's origin, ~50 cm away) passes through both, and a policy trained on these
+    starts sees TERM from its first episodes (``broad_start_fraction``)."""
 
     def draw():
-        offset = (rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), rng.uniform(0.04, 0.30))
-        return stage_open_hand(sim, *front_grasp(sim, offset, sample_tilt(rng, 60.0), rng.uniform(-np.pi / 2, np.pi / 2)))
+        share = rng.uniform()
+        offset = (share * rng.uniform(-0.15, 0.15), share * rng.uniform(-0.15, 0.15),
+                  NEAR_DEPTH + 0.005 + share * (0.30 - NEAR_DEPTH - 0.005))
+        tilt = sample_tilt(rng, share * 60.0)
+        return stage_open_hand(sim, *front_grasp(sim, offset, tilt, share * rng.uniform(-np.pi / 2, np.pi / 2)))
 
     redraw(sim, SPECS["reach"], draw)
 

@@ -274,6 +274,27 @@ def _own_zoo(tmp_path) -> Library:
 
 
 @needs_zoo
+def test_a_pair_measured_in_the_plans_context_before_a_repair_replaces_its_a_priori_estimate(tmp_path, tiny):
+    from retread.planning.predict import predict
+
+    library = _own_zoo(tmp_path)
+    pairs = predict("pick_place", DOMAIN).pairs
+    a_priori = PlanModel(library, pairs).steps({})
+    grasp = get_adapter("chain-finetune").adapt(library, "reach", "grasp", TINY_BUDGET, measure_episodes=2,
+                                                log=lambda _: None)
+    path = grasp.entry.path / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["before"]["measured"]["rate"] = 0.5 * a_priori[0].success
+    path.write_text(json.dumps(manifest))
+    steps = PlanModel(library, pairs).steps({})
+    assert steps[1].success == pytest.approx(0.5) and grasp.variant in steps[1].source  # unrepaired, as measured
+    assert [s.success for s in steps[2:]] == [s.success for s in a_priori[2:]]
+    # measured from other policies than the zoo's: not evidence of this plan
+    path.write_text(json.dumps(manifest | {"parents": {"reach": "0" * 64, "grasp": "0" * 64}}))
+    assert PlanModel(library, pairs).steps({})[1].success == pytest.approx(a_priori[1].success)
+
+
+@needs_zoo
 def test_the_plan_level_repair_stacks_a_downstream_adaptation_chained_from_a_result_repair_when_measured_better(tmp_path, tiny):
     from retread.planning.predict import predict
 

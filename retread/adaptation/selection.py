@@ -16,7 +16,9 @@ not already adapted, and the reason says so.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -26,7 +28,7 @@ from retread.adaptation.library import Library
 from retread.composability.oracle import PairPrediction
 from retread.defaults import DEFAULT_REPAIR_BUDGET, DEFAULT_TARGET
 from retread.errors import RetreadError, choose
-from retread.skills.zoo import ZooEntry
+from retread.skills.zoo import ZooEntry, adapted_manifests
 
 
 def method_names() -> tuple[str, ...]:
@@ -213,9 +215,9 @@ def task_success(steps: list[StepEstimate]) -> float:
 class PlanModel:
     """The chooser's estimate of a plan's success: the product of its steps' conditional successes.
 
-    A step's estimate is the oracle's, a priori (each option's own recorded episodes), unless the plan runs an
-    adaptation made for the step's pair: that was measured as a pair after repair (its manifest), and the
-    downstream's conditional is the pair's measured success over the upstream's (the pair's success stands for both
+    A step's estimate is the oracle's, a priori (each option's own recorded episodes), unless the pair was measured
+    as the plan runs it (:meth:`measured_pair`: after the adaptation the plan runs for it, or before one made in the
+    plan's context from the same policies), and then the downstream's conditional is the pair's measured success over the upstream's (the pair's success stands for both
     when the upstream's estimate is below it, so the product is the measured pair's). The oracle cannot judge an
     adaptation fairly: a result method is trained to end where the downstream's competence model predicts success,
     so that model rates its ends highly whether or not they are good (Kinova3 RM-Support carry: 96.8 % predicted,
@@ -249,10 +251,9 @@ class PlanModel:
             steps.append(StepEstimate(self.options[k], prefix[k] / prefix[k - 1] if prefix[k - 1] > 0 else 0.0,
                                       "predicted"))
         for position, pair in enumerate(self.pairs):
-            evidence = self.pair_entry(pair, variants)
-            measured = evidence.manifest.get("after", {}).get("measured", {}) if evidence is not None else {}
+            measured, source = self.measured_pair(pair, position, variants)
             if measured.get("n"):
-                rate, source = measured["rate"], f"measured {measured['rate']:.1%} as a pair with {evidence.name}"
+                rate = measured["rate"]
                 upstream = steps[position].success
                 if rate <= upstream:
                     steps[position + 1] = StepEstimate(pair.downstream, rate / upstream, source)
@@ -260,6 +261,39 @@ class PlanModel:
                     steps[position] = StepEstimate(pair.upstream, rate, source)
                     steps[position + 1] = StepEstimate(pair.downstream, 1.0, source)
         return steps
+
+    def measured_pair(self, pair: PairPrediction, position: int, variants: dict[str, str]) -> tuple[dict, str]:
+        """The pair's measured success as ``variants`` run it, and what measured it ({} if nothing did): after the
+        adaptation the plan runs for it (its manifest), or else before one made from the same policies, starting
+        where the plan really starts the upstream, which measured the pair as the plan runs it now.
+
+        The second matters where the a-priori estimate is furthest off: in the chain (Kinova3 lift after the chain
+        grasp: 99.3 % predicted, 89.5 % measured before its chain-finetune repair), so a repair of it is weighed
+        against what the step really does."""
+        entry = self.pair_entry(pair, variants)
+        if entry is not None:
+            measured = entry.manifest.get("after", {}).get("measured", {})
+            return measured, f"measured {measured.get('rate', 0):.1%} as a pair with {entry.name}"
+        if variants.get(pair.downstream) is not None:
+            return {}, ""
+        context, upstream_variant = plan_context(self.pairs, position, variants), variants.get(pair.upstream)
+        for m in self.adapted:
+            adapter = ADAPTERS.get(m["method"])
+            measured = m.get("before", {}).get("measured", {})
+            if (adapter is None or m.get("pair") != [pair.upstream, pair.downstream] or not measured.get("n")
+                    or as_context(m.get("context")) != context):
+                continue
+            chained_from = m.get("upstream_variant") if adapter.retrains == "downstream" else None
+            if chained_from == upstream_variant and m.get("parents") == adapter.parents(
+                    self.library, pair.upstream, pair.downstream, chained_from, context, as_context(m.get("then"))):
+                return measured, f"measured {measured['rate']:.1%} as a pair in the plan's context, before {m['name']}"
+        return {}, ""
+
+    @cached_property
+    def adapted(self) -> list[dict]:
+        """The manifest of every adaptation in the zoo, converged or not, most measured first."""
+        manifests = [json.loads(path.read_text()) for path in adapted_manifests(self.library.root)]
+        return sorted(manifests, key=lambda m: -m.get("before", {}).get("measured", {}).get("n", 0))
 
     def pair_entry(self, pair: PairPrediction, variants: dict[str, str]) -> ZooEntry | None:
         """The adapted entry that repaired ``pair`` in ``variants``: the downstream's if it was made for this pair

@@ -308,7 +308,6 @@ def adapt_cmd(
     library = Library.of(domain)
     context = parse_context(library, after) if after else None
     rest = parse_context(library, then, "--then") if then else None
-    upstream_variant = library.variant_name(upstream_variant)  # an id: the long name the zoo keys it by
     result = adapter.adapt(library, upstream, downstream, budget, seed=seed, upstream_variant=upstream_variant,
                            context=context, measure_episodes=measure_episodes, force=force, progress=sys.stdout.isatty(),
                            then=rest)
@@ -408,6 +407,7 @@ def plot_cmd(
     from retread.experiments import figures
     from retread.experiments.evaluation.protocol import INDEPENDENT, default_ledger, load_report
     from retread.planning.htn import task_domain
+    from retread.skills.zoo import short_id
 
     choose("plot", kind, ("success", "samples", "sets", "calibration"))
     library = Library.of(task_domain(task, domain))
@@ -422,7 +422,7 @@ def plot_cmd(
         if pair is None:
             raise RetreadError("plot sets needs the pair to draw: --pair UPSTREAM DOWNSTREAM (e.g. --pair reach grasp)")
         upstream, downstream = pair
-        name = f"sets-{upstream}-{downstream}" + (f"-{variant}" if variant else "")
+        name = f"sets-{upstream}-{downstream}" + (f"-{short_id(library.variant_name(variant))}" if variant else "")
         path = figures.sets_scatter(library, upstream, downstream, out or figures_dir / f"{name}.png", variant=variant)
     else:
         from retread.planning.predict import predict

@@ -140,7 +140,7 @@ def test_a_context_given_by_ids_is_the_context_given_by_long_names(zoo):
     assert parse_context(library, short_id(CHAINED), "--then") == (("lift", CHAINED),)
     adapter = get_adapter("origin")
     assert adapter.variant("lift", "carry", context=by_name) == "carry__origin__reach-grasp__origin__reach-grasp-lift-carry"
-    with pytest.raises(RetreadError, match="'lfit' is not the id"):
+    with pytest.raises(RetreadError, match="'lfit', which domain 'kinematic' does not define"):
         parse_context(library, "reach,lfit")
 
 

@@ -139,7 +139,10 @@ def parse_context(library: Library, names: str, flag: str = "--after") -> Contex
     which the user typed."""
     context = []
     for name in (n.strip() for n in names.split(",")):
-        variant = None if name in library.domain.option_names else library.variant_name(name)
+        options = library.domain.option_names
+        if name not in options and "__" not in name and name.split("-", 1)[0] not in options:
+            library.entry(name)  # not an option, nor an entry's name or id: the error lists the options
+        variant = None if name in options else library.variant_name(name)
         option = variant.split("__", 1)[0] if variant else name
         entry = library.entry(option, variant)  # an unknown option or entry: the error names the fix
         if entry.option != option:
@@ -289,8 +292,8 @@ class Adapter(ABC):
     retrains: str  # "upstream" or "downstream"
     warm_starts = False  # True: continues the retrained option's own policy instead of starting from scratch
     plans_ahead = False  # True: trained against the options after the downstream too (``then``)
-    # True (a downstream method): trained from where the plan's context and the upstream really leave it, and run on
-    # every pair of the plan, composable or not, left to right (the step's measured success in the chain is the bar)
+    # True (a downstream method): trained from where the plan's whole context and the upstream really leave it, reused
+    # only from an entry made in that whole context, and run on every pair of the plan, composable or not, left to right
     in_context = False
     success_threshold: float | None = None  # the bar its convergence is judged by (None: the option's YAML)
     context_rollouts = CONTEXT_ROLLOUTS  # prefix runs its start states come from
@@ -329,6 +332,9 @@ class Adapter(ABC):
         ``context`` the options run before the upstream in the plan, ``then`` those run after the downstream (methods
         that plan ahead); ``force`` publishes even a run that measures below the zoo entry it replaces."""
         domain = library.domain
+        # an id anywhere: the long name, which names, caches and manifests are keyed by
+        upstream_variant = library.variant_name(upstream_variant)
+        context, then = (tuple((o, library.variant_name(v)) for o, v in c) if c else None for c in (context, then))
         self.check_chain(upstream_variant, then)
         pair = PairToAdapt(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
                            library.oracle(seed=seed), upstream_variant, context, then=then)
@@ -534,9 +540,20 @@ class ChainFinetuneAdapter(OriginFinetuneAdapter):
 
     name, in_context, success_threshold, context_rollouts = "chain-finetune", True, CHAIN_SUCCESS, CHAIN_ROLLOUTS
 
+    def prepare(self, pair, run_dir, episodes, log=print):
+        super().prepare(pair, run_dir, episodes, log)
+        held = self.held_out(pair)
+        if held.all() or not held.any():  # before anything is measured: a pool this small has nothing to judge on
+            raise RetreadError(f"only {len(held)} runs of the plan finished {pair.upstream.name}: too few to train "
+                               f"{pair.downstream.name} from and judge it on others; repair {pair.upstream.name} first")
+
+    @staticmethod
+    def held_out(pair: PairToAdapt) -> np.ndarray:
+        """Which of the plan's starts are never trained from: drawn from the run's seed, so a resume holds out the same."""
+        return np.random.default_rng(pair.seed + 558).random(len(pair.pools.upstream_ends)) < HELD_OUT
+
     def job(self, pair):
-        ends = pair.pools.upstream_ends
-        held = np.random.default_rng(pair.seed + 558).random(len(ends)) < HELD_OUT
+        ends, held = pair.pools.upstream_ends, self.held_out(pair)
         return self.finetune_job(pair, StatePool(ends[~held]), StatePool(ends[held]))
 
 

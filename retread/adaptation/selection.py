@@ -77,6 +77,9 @@ def cached_in_plan(library: Library, adapter: Adapter, pair: PairPrediction, ups
     while the upstream is not already adapted (an upstream trained from its own origin would undo the previous
     pair's repair); failed in the whole context within ``budget``."""
     up_variant, chain = chain_of(adapter, upstream_variant, context)
+    if adapter.in_context:  # made from starts the plan produces, or not at all
+        entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain, then)
+        return (entry if entry is not None and final(entry, budget) else None), chain
     for tail in context_suffixes(chain):
         entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, tail, then)
         if entry is not None and entry.manifest["converged"]:
@@ -267,9 +270,9 @@ class PlanModel:
         adaptation the plan runs for it (its manifest), or else before one made from the same policies, starting
         where the plan really starts the upstream, which measured the pair as the plan runs it now.
 
-        The second matters where the a-priori estimate is furthest off: in the chain (Kinova3 lift after the chain
-        grasp: 99.3 % predicted, 89.5 % measured before its chain-finetune repair), so a repair of it is weighed
-        against what the step really does."""
+        The second matters where the a-priori estimate is furthest off, in the chain (Kinova3 lift after the chain
+        grasp: 98.5 % predicted, 91.0 % measured before its chain-finetune repair), so that a repair of the step is
+        weighed against what the step really does."""
         entry = self.pair_entry(pair, variants)
         if entry is not None:
             measured = entry.manifest.get("after", {}).get("measured", {})
@@ -284,10 +287,15 @@ class PlanModel:
                     or as_context(m.get("context")) != context):
                 continue
             chained_from = m.get("upstream_variant") if adapter.retrains == "downstream" else None
-            if chained_from == upstream_variant and m.get("parents") == adapter.parents(
-                    self.library, pair.upstream, pair.downstream, chained_from, context, as_context(m.get("then"))):
+            if chained_from == upstream_variant and adapter.cached(self.library, pair.upstream, pair.downstream,
+                                                                   chained_from, context, as_context(m.get("then"))):
                 return measured, f"measured {measured['rate']:.1%} as a pair in the plan's context, before {m['name']}"
         return {}, ""
+
+    def forget(self) -> None:
+        """Drop what was read from the zoo's adaptations, after one was added."""
+        self._steps.clear()
+        self.__dict__.pop("adapted", None)
 
     @cached_property
     def adapted(self) -> list[dict]:
@@ -347,7 +355,7 @@ def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, tra
         for adapter in ADAPTERS.values():
             up_variant = variants.get(pair.upstream) if adapter.retrains == "downstream" else None
             then = plan_rest(model.pairs, position, variants) if adapter.plans_ahead else None
-            made = [*context_suffixes(context), None]
+            made = [context] if adapter.in_context else [*context_suffixes(context), None]
             for made_in in made:
                 entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, made_in, then)
                 if entry is None or not entry.manifest["converged"]:
@@ -435,6 +443,7 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
         out.adaptations.append(adaptation)
         if not adaptation.cached:
             spent += adaptation.samples
+            model.forget()  # the new entry measured its pair before and after: evidence for the next choice
         if not adaptation.converged:
             out.reasons.append(f"{describe_candidate(best, now)}; did not converge in {adaptation.samples} samples, not used")
             continue

@@ -54,7 +54,8 @@ class TrainConfig:
     reward_scale: float = 1.0
     # share of an independent option's training episodes started from its probe stager (broad INIT) instead of its
     # origin: a far origin (door reach: home, ~50 cm from the lever) rarely ends near TERM early in training, so the
-    # last centimetres are seldom seen; convergence and the result set are still judged from the origin alone
+    # last centimetres are seldom seen; convergence and the result set are still judged from the origin alone, and the
+    # origin set holds every start it trained from, probes included (O_j: where it was really trained to start)
     broad_start_fraction: float = 0.0
     algo_kwargs: dict = field(default_factory=dict)
     policy_kwargs: dict = field(default_factory=dict)

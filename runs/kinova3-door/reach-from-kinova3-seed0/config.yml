@@ -7,6 +7,7 @@ algo_kwargs:
   learning_rate: 0.0003
   learning_starts: 5000
   train_freq: 1
+broad_start_fraction: 0.5
 checkpoint_every: 10000
 confirm_episodes: 200
 eval_episodes: 30
@@ -25,4 +26,4 @@ reward_scale: 1.0
 seed: 0
 success_threshold: 0.95
 torch_threads: 1
-total_steps: 100000
+total_steps: 150000

@@ -24,9 +24,10 @@ from retread.adaptation.adapters import get_adapter, pair_label
 from retread.adaptation.library import Library
 from retread.defaults import DEFAULT_DOMAIN
 from retread.domains import domain_names
-from retread.domains.training import adaptation_run_dir
+from retread.domains.training import default_run_dir
 from retread.experiments.evaluation.ledger import Ledger
 from retread.experiments.evaluation.protocol import load_report, sequence_label
+from retread.skills.zoo import short_id
 
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = ROOT / "docs" / "figures"
@@ -245,7 +246,10 @@ def origin_samples(library: Library, manifest: dict) -> tuple[int, bool] | None:
     if library.has(downstream, origin):
         m = library.entry(downstream, origin).manifest
         return spent(m), m["converged"]
-    state = committed_checkpoints(library.domain.name).get(str(adaptation_run_dir(library.domain, origin, manifest["seed"])))
+    committed = committed_checkpoints(library.domain.name)  # from git, so both folder names, whatever the tree holds
+    seed = manifest["seed"]
+    state = next((committed[str(d)] for d in (default_run_dir(library.domain, origin, seed),
+                                              default_run_dir(library.domain, short_id(origin), seed)) if str(d) in committed), None)
     return (state["steps"], False) if state else None
 
 
@@ -314,8 +318,18 @@ def reuse_section(library: Library) -> list[str]:
                     "reused / scratch", "command"], rows)]
 
 
+def run_names(manifest: dict) -> tuple[str, ...]:
+    """The names the run folder of a zoo entry may have: an adaptation's long name or its id; an independent
+    option's name, or ``<option>-from-<domain>`` if it was reused from another domain (its run from scratch is
+    another run)."""
+    reused = manifest.get("reused_from")
+    if manifest.get("kind") == "independent":
+        return (f"{manifest['option']}-from-{reused['domain']}",) if reused else (manifest["option"],)
+    return manifest["name"], manifest.get("id") or short_id(manifest["name"])
+
+
 def unfinished_section(library: Library) -> list[str]:
-    names = {name for e in library.entries() for name in (e.name, e.id)}  # a run folder is named by either
+    names = {name for e in library.entries() for name in run_names(e.manifest)}
     rows = []
     for run, state in committed_checkpoints(library.domain.name).items():
         if re.sub(r"-seed\d+$", "", Path(run).name) in names:

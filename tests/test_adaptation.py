@@ -289,6 +289,16 @@ def test_a_pair_measured_in_the_plans_context_before_a_repair_replaces_its_a_pri
     steps = PlanModel(library, pairs).steps({})
     assert steps[1].success == pytest.approx(0.5) and grasp.variant in steps[1].source  # unrepaired, as measured
     assert [s.success for s in steps[2:]] == [s.success for s in a_priori[2:]]
+    # a later pair: only as the plan runs it, after the same context and from the same adapted upstream
+    lift = get_adapter("chain-finetune").adapt(library, "grasp", "lift", TINY_BUDGET, upstream_variant=grasp.variant,
+                                               context=(("reach", None),), measure_episodes=2, log=lambda _: None)
+    lift_path = lift.entry.path / "manifest.json"
+    lift_manifest = json.loads(lift_path.read_text())
+    lift_manifest["before"]["measured"]["rate"] = 0.3
+    lift_path.write_text(json.dumps(lift_manifest))
+    chained = PlanModel(library, pairs).steps({"grasp": grasp.variant})
+    assert chained[1].success * chained[2].success == pytest.approx(0.3) and lift.variant in chained[2].source
+    assert PlanModel(library, pairs).steps({})[2].success == pytest.approx(a_priori[2].success)
     # measured from other policies than the zoo's: not evidence of this plan
     path.write_text(json.dumps(manifest | {"parents": {"reach": "0" * 64, "grasp": "0" * 64}}))
     assert PlanModel(library, pairs).steps({})[1].success == pytest.approx(a_priori[1].success)

@@ -379,10 +379,16 @@ def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, tra
 
 
 def reach(model: PlanModel, candidate: Candidate) -> float:
-    """What a cached repair leads to, one more cached repair ahead: a result method is judged with the downstream
-    adaptation the zoo has chained from it (an upstream ending in new places is often finished by one)."""
+    """What a cached repair leads to: a result method is judged with the downstream adaptation the zoo has chained
+    from it (an upstream ending in new places is often finished by one), any other repair by itself. Judged with
+    any cached repair ahead, a repair that adds nothing won on the noise of the one after it (Kinova3: grasp
+    retrained by Origin, 0.1 point, ahead of the carry → place repair it did not need)."""
+    if candidate.adapter.retrains != "upstream":
+        return candidate.success
     after = candidates(model, candidate_variants(model, candidate), 0, False)
-    return max([candidate.success, *(c.success for c in after if c.cached)])
+    chained = [c.success for c in after
+               if c.cached and c.position == candidate.position and c.upstream_variant == candidate.variant]
+    return max([candidate.success, *chained])
 
 
 def candidate_variants(model: PlanModel, candidate: Candidate) -> dict[str, str]:

@@ -332,6 +332,40 @@ def test_the_plan_level_repair_stacks_a_downstream_adaptation_chained_from_a_res
     assert repair_plan(library, pairs, **quiet).variants == {"carry": carry.variant}
 
 
+def _set_measured(entry, before: float | None, after: float) -> None:
+    """Pretend a tiny run converged with these measured pair successes (``before`` None: not measured)."""
+    path = entry.path / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["after"]["measured"]["rate"] = after
+    if before is None:
+        manifest["before"]["measured"]["n"] = 0
+    path.write_text(json.dumps(manifest | {"converged": True}))
+
+
+@needs_zoo
+def test_the_plan_level_repair_judges_a_chain_by_its_whole_cached_chain_not_its_first_step(tmp_path, tiny):
+    from retread.planning.predict import predict
+
+    library = _own_zoo(tmp_path)
+    pairs = predict("pick_place", DOMAIN).pairs[:2]  # reach → grasp → lift
+    steps = PlanModel(library, pairs).steps({})
+    grasp_lift = steps[1].success * steps[2].success  # the pair's a-priori success where the plan starts grasp
+    quiet = dict(target=0.999, train=False, log=lambda _: None)
+    chain = get_adapter("chain-finetune")
+    grasp = chain.adapt(library, "reach", "grasp", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    _set_measured(grasp.entry, None, steps[0].success * steps[1].success)  # no gain by itself
+    lift = chain.adapt(library, "grasp", "lift", TINY_BUDGET, upstream_variant=grasp.variant,
+                       context=(("reach", None),), measure_episodes=2, log=lambda _: None)
+    _set_measured(lift.entry, None, min(0.999, grasp_lift + 0.06))
+    single = get_adapter("origin").adapt(library, "grasp", "lift", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    _set_measured(single.entry, None, min(0.999, grasp_lift + 0.03))  # the larger gain of a single step
+    fixed = repair_plan(library, pairs, **quiet)
+    assert fixed.variants == {"grasp": grasp.variant, "lift": lift.variant}
+    assert [a.variant for a in fixed.adaptations] == [grasp.variant, lift.variant]
+    _set_measured(lift.entry, None, grasp_lift + 0.01)  # the chain's end now below the single step
+    assert repair_plan(library, pairs, **quiet).variants == {"lift": single.variant}
+
+
 @needs_zoo
 def test_the_plan_level_repair_on_the_shipped_zoo_picks_the_weakest_links_and_says_why(library):
     from retread.planning.predict import predict

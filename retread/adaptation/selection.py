@@ -380,15 +380,22 @@ def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, tra
 
 def reach(model: PlanModel, candidate: Candidate) -> float:
     """What a cached repair leads to: a result method is judged with the downstream adaptation the zoo has chained
-    from it (an upstream ending in new places is often finished by one), any other repair by itself. Judged with
-    any cached repair ahead, a repair that adds nothing won on the noise of the one after it (Kinova3: grasp
-    retrained by Origin, 0.1 point, ahead of the carry → place repair it did not need)."""
-    if candidate.adapter.retrains != "upstream":
-        return candidate.success
-    after = candidates(model, candidate_variants(model, candidate), 0, False)
-    chained = [c.success for c in after
-               if c.cached and c.position == candidate.position and c.upstream_variant == candidate.variant]
-    return max([candidate.success, *chained])
+    from it (an upstream ending in new places is often finished by one), a method trained in context with the rest
+    of its chain the zoo holds (each step made after the one before), any other repair by itself. Judged with any
+    cached repair ahead, a repair that adds nothing won on the noise of the one after it (Kinova3: grasp retrained
+    by Origin, 0.1 point, ahead of the carry → place repair it did not need); judged alone, the first step of a
+    chain loses to a repair that the chain replaces (Kinova3: the chain grasp, 2 points on its pair, against the
+    carry → place repair made after the independent lift)."""
+    if candidate.adapter.retrains == "upstream":
+        after = candidates(model, candidate_variants(model, candidate), 0, False)
+        chained = [c.success for c in after
+                   if c.cached and c.position == candidate.position and c.upstream_variant == candidate.variant]
+        return max([candidate.success, *chained])
+    if candidate.adapter.in_context:
+        after = candidates(model, candidate_variants(model, candidate), 0, False)
+        nxt = [c for c in after if c.cached and c.adapter is candidate.adapter and c.position == candidate.position + 1]
+        return max([candidate.success, *(reach(model, c) for c in nxt)])
+    return candidate.success
 
 
 def candidate_variants(model: PlanModel, candidate: Candidate) -> dict[str, str]:

@@ -305,13 +305,15 @@ class _Trainer:
         self.state["last_eval"] = steps
         rate = self.evaluate(model, cfg.eval_episodes, seed=cfg.seed + 10_000 + steps)
         self.state["curve"].append([steps, rate])
-        self.log(f"[{self.job.option}] step {steps}: eval success {rate:.0%} over {cfg.eval_episodes} episodes")
+        self.log(f"[{self.job.option}] step {steps}: eval success {rate:.1%} over {cfg.eval_episodes} episodes")
         if rate > self.state["best_success"]:
             self.state["best_success"] = rate
             self.save_best(model, steps)
         if rate >= cfg.success_threshold:
             confirmed = self.evaluate(model, cfg.confirm_episodes, seed=cfg.seed + 20_000 + steps)
-            self.log(f"[{self.job.option}] confirm: {confirmed:.0%} over {cfg.confirm_episodes} episodes")
+            # one decimal: 97.5 % of 200 would print as "98%" and read as a pass of the 98 % bar
+            self.log(f"[{self.job.option}] confirm: {confirmed:.1%} over {cfg.confirm_episodes} episodes "
+                     f"(bar {cfg.success_threshold:.1%})")
             if confirmed >= cfg.success_threshold:
                 self.save_best(model, steps)
                 self.state["converged_at"] = steps

@@ -20,6 +20,7 @@ from retread.domains import get_domain
 from retread.domains.training import adaptation_run_dir
 from retread.errors import RetreadError
 from retread.skills.zoo import short_id
+from retread.stats import wilson_interval
 from tiny import tiny_config
 
 DOMAIN = "kinematic"
@@ -193,7 +194,9 @@ def test_chain_finetune_trains_from_the_plans_starts_and_judges_its_bar_on_start
                             log=lambda _: None)
     assert adapted.variant == "lift__chain-finetune__reach-grasp-lift"
     config = yaml.safe_load((adaptation_run_dir(library.domain, adapted.variant, 0) / "config.yml").read_text())
-    assert config["success_threshold"] == CHAIN_SUCCESS  # the in-context bar, not the option's YAML
+    # the in-context bar, not the option's YAML, and no higher than lift reaches from its own origin
+    own = library.record("lift").result.extras["success"].astype(bool)
+    assert config["success_threshold"] == min(CHAIN_SUCCESS, wilson_interval(int(own.sum()), len(own))[0])
 
 
 @needs_zoo

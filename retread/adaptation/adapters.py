@@ -56,7 +56,7 @@ from retread.skills.features import FeatureView
 from retread.skills.io import exclusive_dir, write_json_atomic, write_npz_atomic
 from retread.skills.training import TrainingJob, TrainResult, has_checkpoint, train
 from retread.skills.zoo import ZooEntry, adapted_dir, publish, read_entry
-from retread.stats import rate_with_interval
+from retread.stats import rate_with_interval, wilson_interval
 
 
 @dataclass
@@ -295,12 +295,15 @@ class Adapter(ABC):
     # True (a downstream method): trained from where the plan's whole context and the upstream really leave it, reused
     # only from an entry made in that whole context, and run on every pair of the plan, composable or not, left to right
     in_context = False
-    success_threshold: float | None = None  # the bar its convergence is judged by (None: the option's YAML)
     context_rollouts = CONTEXT_ROLLOUTS  # prefix runs its start states come from
 
     @abstractmethod
     def job(self, pair: PairToAdapt) -> TrainingJob:
         """The training job that produces the adapted option."""
+
+    def success_bar(self, retrained: OptionRecord) -> float | None:
+        """The success rate its convergence is judged by, for the option it retrains (None: the option's YAML)."""
+        return None
 
     def describe(self) -> str:
         return (self.__doc__ or self.name).strip().splitlines()[0]
@@ -340,7 +343,8 @@ class Adapter(ABC):
                            library.oracle(seed=seed), upstream_variant, context, then=then)
         check_adjacent(pair)
         retrained = self.retrained(upstream, downstream)
-        config = option_config(domain, retrained, total_steps=budget, seed=seed, success_threshold=self.success_threshold)
+        bar = self.success_bar(pair.upstream if self.retrains == "upstream" else pair.downstream)
+        config = option_config(domain, retrained, total_steps=budget, seed=seed, success_threshold=bar)
         minimum = int(config.algo_kwargs.get("learning_starts", 100)) + config.eval_every
         if budget < minimum:
             raise RetreadError(
@@ -538,7 +542,13 @@ class ChainFinetuneAdapter(OriginFinetuneAdapter):
     measures the chain rather than the starts the policy has practised. Run on every pair of a plan, left to right.
     """
 
-    name, in_context, success_threshold, context_rollouts = "chain-finetune", True, CHAIN_SUCCESS, CHAIN_ROLLOUTS
+    name, in_context, context_rollouts = "chain-finetune", True, CHAIN_ROLLOUTS
+
+    def success_bar(self, retrained):
+        # no higher than the option itself reaches from its own origin (the low end of its 95 % interval): Kinova3
+        # place succeeds 97.9 % [96.8, 98.6] there, and a fine-tune that must beat its own option never converges
+        outcomes = retrained.result.extras["success"].astype(bool)
+        return min(CHAIN_SUCCESS, wilson_interval(int(outcomes.sum()), len(outcomes))[0])
 
     def prepare(self, pair, run_dir, episodes, log=print):
         super().prepare(pair, run_dir, episodes, log)

@@ -365,6 +365,7 @@ def test_the_plan_level_repair_judges_a_chain_by_its_whole_cached_chain_not_its_
     fixed = repair_plan(library, pairs, **quiet)
     assert fixed.variants == {"grasp": grasp.variant, "lift": lift.variant}
     assert [a.variant for a in fixed.adaptations] == [grasp.variant, lift.variant]
+    assert "with what the zoo holds after it" in fixed.reasons[0]  # why a first step that gains nothing alone
     _set_measured(lift.entry, None, grasp_lift + 0.01)  # the chain's end now below the single step
     assert repair_plan(library, pairs, **quiet).variants == {"lift": single.variant}
 

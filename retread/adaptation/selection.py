@@ -442,8 +442,8 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
         cached = [(reach(model, c), c) for c in pool if c.cached]
         cached = [(r, c) for r, c in cached if r >= now + MIN_GAIN]
         trainable = [c for c in pool if not c.cached and c.success >= now + MIN_GAIN]
-        best = (max(cached, key=lambda rc: rc[0])[1] if cached
-                else max(trainable, key=lambda c: (c.success - now) / c.cost, default=None))
+        leads_to, best = (max(cached, key=lambda rc: rc[0]) if cached
+                          else (None, max(trainable, key=lambda c: (c.success - now) / c.cost, default=None)))
         if best is None:
             out.reasons.append(_stop_reason(model, variants, now, target, budget, spent, train, seed, out))
             break
@@ -462,7 +462,9 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
             continue
         after = candidate_variants(model, best)
         replaced = [v for o, v in variants.items() if after.get(o) != v]
-        out.reasons.append(describe_candidate(best, now) + (f"; replaces {', '.join(replaced)}" if replaced else ""))
+        ahead = (f"; leads to {leads_to:.1%} with what the zoo holds after it"
+                 if leads_to is not None and leads_to > best.success + MIN_GAIN else "")
+        out.reasons.append(describe_candidate(best, now) + ahead + (f"; replaces {', '.join(replaced)}" if replaced else ""))
         variants = after
         now = task_success(model.steps(variants))
     else:

@@ -559,12 +559,17 @@ class ChainFinetuneAdapter(OriginFinetuneAdapter):
 
     @staticmethod
     def held_out(pair: PairToAdapt) -> np.ndarray:
-        """Which of the plan's starts are never trained from: drawn from the run's seed, so a resume holds out the same."""
-        return np.random.default_rng(pair.seed + 558).random(len(pair.pools.upstream_ends)) < HELD_OUT
+        return held_out_starts(len(pair.pools.upstream_ends), pair.seed)
 
     def job(self, pair):
         ends, held = pair.pools.upstream_ends, self.held_out(pair)
         return self.finetune_job(pair, StatePool(ends[~held]), StatePool(ends[held]))
+
+
+def held_out_starts(n: int, seed: int) -> np.ndarray:
+    """Which of a chain-finetune run's ``n`` starts it never trains from: drawn from the run's seed, so a resume (and
+    anyone measuring the run afterwards) holds out the same."""
+    return np.random.default_rng(seed + 558).random(n) < HELD_OUT
 
 
 class GoalSampleAdapter(Adapter):

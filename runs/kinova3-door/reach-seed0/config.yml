@@ -7,6 +7,7 @@ algo_kwargs:
   learning_rate: 0.0003
   learning_starts: 5000
   train_freq: 1
+broad_start_fraction: 0.5
 checkpoint_every: 10000
 confirm_episodes: 200
 eval_episodes: 30
@@ -19,6 +20,7 @@ policy_kwargs:
   net_arch:
   - 256
   - 256
+  use_sde: false
 probe_episodes: 500
 result_episodes: 1000
 reward_scale: 1.0

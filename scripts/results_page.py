@@ -340,8 +340,8 @@ def unfinished_section(library: Library) -> list[str]:
     names = {name for e in library.entries() for name in run_names(e.manifest)}
     rows = []
     for run, state in committed_checkpoints(library.domain.name).items():
-        if re.sub(r"-seed\d+$", "", Path(run).name) in names:
-            continue  # published: its zoo entry says more
+        if re.sub(r"-seed\d+$", "", Path(run).name) in names or state.get("converged_at") is not None:
+            continue  # published (its zoo entry says more), or a converged baseline that was not published
         rows.append([f"`{run}`", f"{state['steps']:,}", curve(state["curve"]), pct(state["best_success"])])
     if not rows:
         return []

@@ -386,16 +386,14 @@ def reach(model: PlanModel, candidate: Candidate) -> float:
     by Origin, 0.1 point, ahead of the carry → place repair it did not need); judged alone, the first step of a
     chain loses to a repair that the chain replaces (Kinova3: the chain grasp, 2 points on its pair, against the
     carry → place repair made after the independent lift)."""
+    if candidate.adapter.retrains != "upstream" and not candidate.adapter.in_context:
+        return candidate.success
+    after = [c for c in candidates(model, candidate_variants(model, candidate), 0, False) if c.cached]
     if candidate.adapter.retrains == "upstream":
-        after = candidates(model, candidate_variants(model, candidate), 0, False)
-        chained = [c.success for c in after
-                   if c.cached and c.position == candidate.position and c.upstream_variant == candidate.variant]
-        return max([candidate.success, *chained])
-    if candidate.adapter.in_context:
-        after = candidates(model, candidate_variants(model, candidate), 0, False)
-        nxt = [c for c in after if c.cached and c.adapter is candidate.adapter and c.position == candidate.position + 1]
-        return max([candidate.success, *(reach(model, c) for c in nxt)])
-    return candidate.success
+        return max([candidate.success, *(c.success for c in after
+                                         if c.position == candidate.position and c.upstream_variant == candidate.variant)])
+    return max([candidate.success, *(reach(model, c) for c in after
+                                     if c.adapter is candidate.adapter and c.position == candidate.position + 1)])
 
 
 def candidate_variants(model: PlanModel, candidate: Candidate) -> dict[str, str]:

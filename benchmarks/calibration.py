@@ -39,8 +39,9 @@ def main() -> None:
     result["seconds"] = time.perf_counter() - start
     result["command"] = shlex.join(["python", "benchmarks/calibration.py", *sys.argv[1:]])
     for estimator, s in result["summary"].items():
-        intervals = (f"; the predicted interval contains the measured rate on {s['interval_contains']}/{s['sequences']} "
-                     f"and overlaps its interval on {s['intervals_overlap']}" if s["interval_contains"] is not None else "")
+        intervals = (f"; the predicted interval for {args.episodes} runs contains the measured rate on "
+                     f"{s['runs_interval_contains']}/{s['sequences']}, the rate's interval on {s['interval_contains']} "
+                     f"(overlaps its interval on {s['intervals_overlap']})" if s["interval_contains"] is not None else "")
         print(f"{estimator:<10} {s['within_bound']}/{s['sequences']} sequences within {s['bound']:.0%} "
               f"(largest error {s['max_error']:.1%}, mean {s['mean_error']:.1%}){intervals}")
     print(f"{result['seconds']:.0f} s")

@@ -192,6 +192,9 @@ def run_cmd(
         option = per_option.get(step.option)
         table.add_row(str(step), _pct(predicted), _interval(measured), _interval(option) if option else "not run")
     console.print(table)
+    low, high = prediction.sequence.interval_for_runs(episodes)
+    console.print(f"predicted first pass over {episodes} episodes: {_pct(low)}–{_pct(high)} (95%: the oracle's "
+                  f"uncertainty and {episodes} runs' chance)")
     recovered, failed = report.recovered()
     console.print(f"task success (with replanning): {_interval(report.success)}; replanning recovered {recovered} "
                   f"of {failed} first-pass failures")

@@ -3,8 +3,9 @@ held-out seeds (:mod:`retread.experiments.calibration`), for the protocol's 10 s
 both estimators with a per-start model (competence, value).
 
 60 chain runs per variant and start position keep this around two minutes; at that size the measured rate's own
-95 % interval is about +-12 points, so the bar is on the error and on the two intervals overlapping. The
-200-run numbers are in docs/figures/calibration-kinematic.json (benchmarks/calibration.py).
+95 % interval is about +-12 points, so the bar is on the error, on the two intervals overlapping and on the
+predicted interval for 60 runs holding the measured rate (issue 17's bar, which the 200-run numbers in
+docs/figures/calibration-kinematic.json, from benchmarks/calibration.py, meet as well).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ def test_sequence_predictions_hold_on_held_out_chain_runs(calibration, estimator
     s = calibration["summary"][estimator]
     assert s["sequences"] == 20
     assert s["intervals_overlap"] >= 18, calibration["sequences"]
+    assert s["runs_interval_contains"] >= 18, calibration["sequences"]
     assert s["within_bound"] >= 14 and s["max_error"] <= 0.12, s
 
 

@@ -609,6 +609,24 @@ def test_sequence_interval_includes_the_success_models_error(estimator):
     assert np.mean(widths[0]) < spread < np.mean(widths[50]), (widths, spread)
 
 
+@pytest.mark.parametrize("estimator", PER_START_ESTIMATORS)
+def test_the_interval_for_n_runs_holds_a_measurement_over_n_runs(chain, estimator):
+    """A rate measured over 200 runs scatters by its binomial noise as well as by the oracle's error: the interval for
+    200 runs holds about 95 % of such measurements of the analytic truth, the rate's own interval (narrower) far
+    fewer; with many runs the interval for runs shrinks to the rate's."""
+    _, truth = analytic_chain()
+    pred = Oracle(embed, bootstrap=400, estimator=estimator).sequence(chain)
+    low, high = pred.interval_for_runs(200)
+    assert low < pred.low < pred.high < high
+    measured = np.random.default_rng(3).binomial(200, truth, size=4000) / 200
+    held = np.mean((low <= measured) & (measured <= high))
+    assert held >= 0.9 and np.mean((pred.low <= measured) & (measured <= pred.high)) < held - 0.2, held
+    wide_low, wide_high = pred.interval_for_runs(10**7)
+    assert wide_low == pytest.approx(pred.low, abs=0.005) and wide_high == pytest.approx(pred.high, abs=0.005)
+    with pytest.raises(ValueError, match="runs must be at least 1"):
+        pred.interval_for_runs(0)
+
+
 def test_resampled_competence_outside_the_recorded_starts_spans_the_nearest_cluster_and_the_average():
     rng = np.random.default_rng(23)
     record = competence_record(rng, 2000, lambda x: (x > 0).astype(float), low=-1.0, high=1.0, stochastic=False)

@@ -95,14 +95,32 @@ class PairPrediction:
         }
 
 
+RUNS_DRAWS_SEED = 0  # the binomial draws of :meth:`SequencePrediction.interval_for_runs`
+
+
 @dataclass
 class SequencePrediction:
+    """Predicted success of a sequence. ``low``/``high`` bound the success *rate* (95 %: the first option's outcomes,
+    the pushed samples and the success models resampled, ``draws`` of the rate); a rate *measured* over n runs
+    scatters further, by its binomial noise: :meth:`interval_for_runs` is where such a measurement should land."""
+
     options: tuple[str, ...]
     success: float
     low: float
     high: float
     pairs: list[PairPrediction] = field(default_factory=list)
     prefix_success: list[float] = field(default_factory=list)  # after each option
+    draws: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # bootstrap draws of the rate
+
+    def interval_for_runs(self, runs: int, level: float = 0.95) -> tuple[float, float]:
+        """The central ``level`` interval of the success rate that ``runs`` runs of the sequence would measure: each
+        bootstrap draw of the rate, then the share of ``runs`` Bernoulli trials at that rate that succeed."""
+        if runs < 1:
+            raise ValueError(f"runs must be at least 1, not {runs}")
+        rates = self.draws if len(self.draws) else np.array([self.success])
+        measured = np.random.default_rng(RUNS_DRAWS_SEED).binomial(runs, np.repeat(rates, 20)) / runs
+        low, high = np.quantile(measured, [(1 - level) / 2, (1 + level) / 2])
+        return float(low), float(high)
 
     def to_dict(self) -> dict:
         return {
@@ -524,4 +542,4 @@ class Oracle:
             boot[b] = p_first * chain
         pairs = [self.pair(a, b) for a, b in zip(records, records[1:])]
         low, high = np.quantile(boot, [0.025, 0.975])
-        return SequencePrediction(tuple(r.name for r in records), prefix[-1], float(low), float(high), pairs, prefix)
+        return SequencePrediction(tuple(r.name for r in records), prefix[-1], float(low), float(high), pairs, prefix, boot)

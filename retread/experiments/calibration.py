@@ -7,8 +7,9 @@ runs:
 
 - **sequences**: every contiguous sub-sequence of 2+ options (the paper's protocol), against the measured rate with
   its 95 % Wilson interval, each estimator's predicted success: for those with a per-start model
-  (:data:`~retread.composability.oracle.PER_START_ESTIMATORS`) the oracle's chain with its 95 % interval
-  (:meth:`~retread.composability.oracle.Oracle.sequence`); an overlap estimator has no model to push through the
+  (:data:`~retread.composability.oracle.PER_START_ESTIMATORS`) the oracle's chain with its 95 % interval of the
+  rate and the interval a measurement over as many runs should land in
+  (:meth:`~retread.composability.oracle.SequencePrediction.interval_for_runs`); an overlap estimator has no model to push through the
   chain, so its prediction is the product of its pairs' (first option's success times each pair's overlap times
   the downstream's own success), without an interval;
 - **pairs**: per downstream option, where the real upstream (run from its own origin) handed over, whether it then
@@ -50,18 +51,18 @@ def predicted_sequence(oracle: Oracle, records: Sequence[OptionRecord], pairs: S
                        measured: dict) -> dict:
     """The oracle's estimator's prediction for running ``records`` (whose adjacent pairs are ``pairs``) against the
     ``measured`` rate (see the module doc)."""
-    if oracle.estimator in PER_START_ESTIMATORS:
-        prediction = oracle.sequence(records)
-        predicted, interval = prediction.success, [prediction.low, prediction.high]
-    else:
+    if oracle.estimator not in PER_START_ESTIMATORS:
         predicted = records[0].own_success() * float(np.prod(
             [pair.estimates[oracle.estimator].overlap * down.own_success() for pair, down in zip(pairs, records[1:])]))
-        interval = None
-    if interval is None:
-        return {"predicted": predicted, "interval": None, "error": predicted - measured["rate"], "contains": None, "overlaps": None}
-    return {"predicted": predicted, "interval": interval, "error": predicted - measured["rate"],
+        return {"predicted": predicted, "interval": None, "interval_for_runs": None, "error": predicted - measured["rate"],
+                "contains": None, "overlaps": None, "runs_contain": None}
+    prediction = oracle.sequence(records)
+    interval, for_runs = [prediction.low, prediction.high], list(prediction.interval_for_runs(measured["n"]))
+    return {"predicted": prediction.success, "interval": interval, "interval_for_runs": for_runs,
+            "error": prediction.success - measured["rate"],
             "contains": interval[0] <= measured["rate"] <= interval[1],
-            "overlaps": interval[0] <= measured["high"] and measured["low"] <= interval[1]}
+            "overlaps": interval[0] <= measured["high"] and measured["low"] <= interval[1],
+            "runs_contain": for_runs[0] <= measured["rate"] <= for_runs[1]}
 
 
 def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUTO), episodes: int = 200,
@@ -112,13 +113,14 @@ def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUT
 
 
 def summary(sequences: Sequence[dict], estimator: str, bound: float = 0.05) -> dict:
-    """How many sequences ``estimator`` predicts within ``bound`` of the measured rate, and how many of its predicted
-    intervals contain it (issue 17's acceptance) or overlap its Wilson interval (None without intervals), with the
-    largest error."""
+    """How many sequences ``estimator`` predicts within ``bound`` of the measured rate; how many of its intervals of
+    the rate contain it or overlap its Wilson interval, and how many of its intervals for that many runs contain it
+    (issue 17's acceptance; None without intervals); the largest error."""
     predictions = [row["predictions"][estimator] for row in sequences]
     errors = np.abs([p["error"] for p in predictions])
     with_interval = all(p["interval"] is not None for p in predictions)
     return {"sequences": len(sequences), "bound": bound, "within_bound": int(np.sum(errors <= bound)),
             "interval_contains": sum(p["contains"] for p in predictions) if with_interval else None,
+            "runs_interval_contains": sum(p["runs_contain"] for p in predictions) if with_interval else None,
             "intervals_overlap": sum(p["overlaps"] for p in predictions) if with_interval else None,
             "max_error": float(errors.max()) if len(errors) else 0.0, "mean_error": float(errors.mean()) if len(errors) else 0.0}

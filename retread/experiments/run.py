@@ -77,6 +77,8 @@ class RunReport:
             "prediction": self.prediction.to_dict(),
             "repair": {"variants": self.repair.variants, "reasons": self.repair.reasons,
                        "adaptations": [a.to_dict() for a in self.repair.adaptations]},
+            # where the first pass of these episodes should land: the rate's interval widened by their binomial noise
+            "predicted_first_pass_interval": list(self.prediction.sequence.interval_for_runs(max(len(self.episodes), 1))),
             "measured": {
                 "task_success": self.success,
                 "first_pass_prefix": self.first_pass_prefix(),

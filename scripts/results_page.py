@@ -372,6 +372,8 @@ def runs_section(domain: str) -> list[str]:
     rows = []
     for path in sorted(FIGURES.glob(f"run-{domain}-*.json")):
         run = json.loads(path.read_text())
+        if run["domain"] != domain:  # run-kinova3-door-*.json matches kinova3's pattern too
+            continue
         first_pass = run["measured"]["first_pass_prefix"][-1]
         variants = ", ".join(f"{o} = `{v}`" for o, v in run["repair"]["variants"].items()) or "-"
         rows.append([run["method"], f"{ci(run['measured']['task_success'])} n={run['measured']['task_success']['n']}",
@@ -384,6 +386,36 @@ def runs_section(domain: str) -> list[str]:
             f"(`docs/figures/run-{domain}-<method>.json`). The oracle predicts the first pass, without replanning.", "",
             *table(["method", "task success (with replanning)", "first pass", "predicted", "repaired entries", "wall time",
                     "command"], rows)]
+
+
+def calibration_section(domain: str) -> list[str]:
+    found = read_json(FIGURES / f"calibration-{domain}.json")
+    if found is None:
+        return []
+    summary = found["summary"]
+    rows = [[name, f"{s['within_bound']} / {s['sequences']}", pct(s["mean_error"]), pct(s["max_error"]),
+             *((f"{s['runs_interval_contains']} / {s['sequences']}", f"{s['interval_contains']} / {s['sequences']}")
+               if s["interval_contains"] is not None else ("-", "-"))] for name, s in summary.items()]
+    per_sequence = [[row["variant"], row["sequence"], ci(row["measured"]),
+                     *(f"{pct(p['predicted'])} [{100 * p['interval_for_runs'][0]:.1f}, {100 * p['interval_for_runs'][1]:.1f}]"
+                       for p in (row["predictions"][name] for name in ("competence", "value")))]
+                    for row in found["sequences"]]
+    handovers = [[row["variant"], row["pair"], ci(row["measured"]), pct(row["covered"]),
+                  *(f"{row['estimators'][name]['auroc']:.2f} / {row['estimators'][name]['brier']:.3f}"
+                    for name in ("competence", "value"))] for row in found["pairs"]]
+    return ["### Calibration of the a-priori prediction", "",
+            f"Every sequence of the protocol run {found['episodes']} times per variant on seeds from {found['seed']} on, "
+            f"which the oracle's sets never used, against each estimator's prediction (`{found['command']}`). The "
+            f"interval for {found['episodes']} runs is where such a measurement should land: the rate's bootstrap "
+            "interval widened by the runs' binomial noise.", "",
+            *table(["estimator", f"within {pct(summary['competence']['bound'])}", "mean error", "largest error",
+                    f"interval for {found['episodes']} runs holds the measured rate", "the rate's interval holds it"], rows),
+            *table(["variant", "sequence", "measured", "competence (interval for the runs)", "value (interval for the runs)"],
+                   per_sequence),
+            "Each downstream option where the real upstream handed over: per-start AUROC / Brier of its predicted success, "
+            "and the share of those starts among its recorded ones:", "",
+            *table(["variant", "pair", "downstream measured", "covered", "competence AUROC / Brier", "value AUROC / Brier"],
+                   handovers)]
 
 
 def speed_section(domain: str) -> list[str]:
@@ -428,7 +460,8 @@ def page() -> str:
         library = Library.of(domain)
         lines += [f"## {domain}", ""]
         for section in (zoo_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
-                        unfinished_section(library), runs_section(domain), protocol_section(domain), speed_section(domain)):
+                        unfinished_section(library), runs_section(domain), protocol_section(domain), calibration_section(domain),
+                        speed_section(domain)):
             lines += section
     return "\n".join(lines).rstrip() + "\n"
 

@@ -7,7 +7,8 @@ and each downstream option's predicted success where the real upstream hands ove
 Runs the plan's chain from each start position ``--episodes`` times per variant on seeds the oracle never saw
 (:mod:`retread.experiments.calibration`), prints one line per sequence and pair with every estimator's prediction, and
 writes everything with the command
-to ``docs/figures/calibration-<domain>.json`` (``--json PATH`` for another file).
+to ``docs/figures/calibration-<domain>.json`` (``--json PATH`` for another file), and the starts each downstream option
+was handed over, with their outcomes, to ``calibration-<domain>-starts.npz`` beside it.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pathlib import Path
 
 from retread.experiments.calibration import HELD_OUT_SEED, calibrate
 from retread.defaults import DEFAULT_DOMAIN
-from retread.skills.io import write_bytes_atomic
+from retread.skills.io import write_bytes_atomic, write_npz_atomic
 
 
 def main() -> None:
@@ -46,8 +47,12 @@ def main() -> None:
               f"(largest error {s['max_error']:.1%}, mean {s['mean_error']:.1%}){intervals}")
     print(f"{result['seconds']:.0f} s")
     path = args.json or Path("docs/figures") / f"calibration-{result['domain']}.json"
+    handed_over = result.pop("handed_over")
     write_bytes_atomic(path, (json.dumps(result, indent=2) + "\n").encode())
-    print(f"wrote {path}")
+    starts = path.with_name(path.stem + "-starts.npz")
+    write_npz_atomic(starts, **{f"{key}/{part}": value for key, pair in handed_over.items()
+                                for part, value in zip(("features", "success"), pair)})
+    print(f"wrote {path} and {starts} (the handed-over starts' features and outcomes)")
 
 
 if __name__ == "__main__":

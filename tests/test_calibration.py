@@ -49,3 +49,12 @@ def test_per_start_models_rank_the_real_upstreams_ends(calibration, estimator):
              if row["pair"] == "carry-place" and row["variant"] == "independent"]
     assert place and all(scores["auroc"] >= 0.8 for scores in place), place
     assert all(row["estimators"][estimator]["brier"] < 0.2 for row in calibration["pairs"]), calibration["pairs"]
+
+
+def test_the_handed_over_starts_are_kept_with_their_outcomes(calibration):
+    """Each pair's handed-over starts and outcomes stay in the result, to score a changed oracle on the same runs."""
+    assert len(calibration["handed_over"]) == len(calibration["pairs"])
+    for row in calibration["pairs"]:
+        features, success = calibration["handed_over"][f"{row['variant']}/{row['pair']}"]
+        assert len(features) == len(success) == row["starts"]
+        assert success.mean() == pytest.approx(row["measured"]["rate"])

@@ -16,6 +16,8 @@ runs:
   succeeded, against each estimator's pair prediction P(downstream succeeds | the upstream's recorded ends); for the
   per-start estimators also their prediction at each handed-over start: per-start AUROC, Brier score, mean predicted,
   and the share of those starts among the option's recorded ones (:meth:`~retread.composability.oracle.RecordedStarts.covers`).
+  ``handed_over`` keeps those starts' features and outcomes (``"<variant>/<pair>"``: (features, success)), so a
+  changed embedding or competence data can be scored on the same held-out episodes without running them again.
 """
 
 from __future__ import annotations
@@ -71,7 +73,7 @@ def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUT
     library = Library.of(domain)
     plan = [step.option for step in htn.plan(task, initial_facts(task))]
     oracles = {name: make_oracle(library, estimator=name) for name in ESTIMATORS}
-    sequences, handovers = [], []
+    sequences, handovers, starts = [], [], {}
     for method in methods:
         mapping = method_variants(library, plan, method, log=log)
         records = [library.record(option, mapping.get(option)) for option in plan]
@@ -102,6 +104,7 @@ def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUT
                     estimators[name] = {"pair_predicted": pairs[i].estimates[name].predicted_success / p_up if p_up else 0.0}
                     if name in PER_START_ESTIMATORS:
                         estimators[name].update(start_scores(oracle.success_model(down).predict(embedded), success))
+                starts[f"{method}/{plan[i]}-{plan[i + 1]}"] = (np.array([s.start_features for s in handed]), success)
                 handovers.append({"variant": method, "pair": f"{plan[i]}-{plan[i + 1]}", "starts": len(handed),
                                   "covered": float(np.mean(oracles["competence"].competence(down).covers(embedded))),
                                   "measured": rate_with_interval(success), "estimators": estimators})
@@ -109,7 +112,8 @@ def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUT
                     f"{name} AUROC {scores['auroc']:.2f}, Brier {scores['brier']:.3f}, predicted {scores['predicted']:.1%}"
                     for name, scores in estimators.items() if name in PER_START_ESTIMATORS))
     return {"domain": library.domain.name, "task": task, "plan": plan, "episodes": episodes, "seed": seed,
-            "sequences": sequences, "pairs": handovers, "summary": {name: summary(sequences, name) for name in ESTIMATORS}}
+            "sequences": sequences, "pairs": handovers, "summary": {name: summary(sequences, name) for name in ESTIMATORS},
+            "handed_over": starts}
 
 
 def summary(sequences: Sequence[dict], estimator: str, bound: float = 0.05) -> dict:

@@ -1,7 +1,7 @@
 """Is the oracle calibrated? Its a-priori predictions against chain runs it never saw, for every estimator.
 
 For every method (``independent``, ``auto``: the zoo variants :func:`~retread.experiments.evaluation.protocol.method_variants`
-picks) the chain of the plan is run from each start position (its first option's origin, as the evaluation
+picks, kept as ``variants``) the chain of the plan is run from each start position (its first option's origin, as the evaluation
 protocol starts it), ``episodes`` times, on seeds from ``seed`` on that the oracle's sets never used. From those
 runs:
 
@@ -73,9 +73,9 @@ def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUT
     library = Library.of(domain)
     plan = [step.option for step in htn.plan(task, initial_facts(task))]
     oracles = {name: make_oracle(library, estimator=name) for name in ESTIMATORS}
-    sequences, handovers, starts = [], [], {}
+    sequences, handovers, starts, variants = [], [], {}, {}
     for method in methods:
-        mapping = method_variants(library, plan, method, log=log)
+        mapping = variants[method] = method_variants(library, plan, method, log=log)
         records = [library.record(option, mapping.get(option)) for option in plan]
         policies = [(option, library.option(option, mapping.get(option)).policy) for option in plan]
         pairs = [oracles["competence"].pair(up, down) for up, down in zip(records, records[1:])]  # every estimate
@@ -111,7 +111,7 @@ def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUT
                 log(f"{method:<12} {plan[i + 1]} from {plan[i]}'s real ends: measured {success.mean():.1%}; " + "; ".join(
                     f"{name} AUROC {scores['auroc']:.2f}, Brier {scores['brier']:.3f}, predicted {scores['predicted']:.1%}"
                     for name, scores in estimators.items() if name in PER_START_ESTIMATORS))
-    return {"domain": library.domain.name, "task": task, "plan": plan, "episodes": episodes, "seed": seed,
+    return {"domain": library.domain.name, "task": task, "plan": plan, "variants": variants, "episodes": episodes, "seed": seed,
             "sequences": sequences, "pairs": handovers, "summary": {name: summary(sequences, name) for name in ESTIMATORS},
             "handed_over": starts}
 

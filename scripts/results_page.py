@@ -299,7 +299,7 @@ def reuse_section(library: Library) -> list[str]:
     """Options carried over from another domain's zoo (``retread train OPTION --reuse DOMAIN``), against training
     them here from scratch (the committed checkpoint of ``runs/<domain>/<option>-seed<seed>``)."""
     checkpoints = committed_checkpoints(library.domain.name)
-    rows = []
+    rows, totals = [], [0, 0]  # reused, from scratch, over the options whose scratch run converged
     for entry in library.entries():
         m = entry.manifest
         if "reused_from" not in m:
@@ -311,6 +311,7 @@ def reuse_section(library: Library) -> list[str]:
             scratch, ratio = "not measured", "-"
         elif state["converged_at"] is not None:
             scratch, ratio = f"{state['converged_at']:,}", f"{reused / state['converged_at']:.2f}"
+            totals = [totals[0] + reused, totals[1] + state["converged_at"]]
         else:
             scratch = f"not converged in {state['steps']:,} (eval {curve(state['curve'])})"
             ratio = f"< {reused / state['steps']:.2f}"
@@ -318,6 +319,8 @@ def reuse_section(library: Library) -> list[str]:
         rows.append([m["option"], m["reused_from"]["domain"], as_it_came, f"{reused:,}", scratch, ratio, f"`{m['command']}`"])
     if not rows:
         return []
+    if len(rows) > 1 and all(row[5][0].isdigit() for row in rows):
+        rows.append(["all of them", "", "", f"{totals[0]:,}", f"{totals[1]:,}", f"{totals[0] / totals[1]:.2f}", ""])
     return ["### Options reused from another domain", "",
             "The policy of another domain's zoo entry, evaluated here as it came (step 0, 30 episodes), then fine-tuned "
             "from this domain's origin until it converged; against the same option trained here from scratch "

@@ -678,6 +678,51 @@ def test_oracle_embedding_sees_cup_tilt_not_cup_yaw(domain):
     assert not np.allclose(upright, tilted)
 
 
+def test_in_hand_pose_reads_the_shift_and_the_swing_a_stager_holds_the_cup_with(domain, sim):
+    """Staged off the calibrated grasp (shifted along the pads' width, swung about their axis), the cup settles held
+    and :func:`in_hand_pose` reads back the shift and the swing; the calibrated grasp reads as centred and straight."""
+    from retread.domains.kinova3 import staging
+
+    def hold(in_hand):
+        sim.new_scene(np.random.default_rng(3))
+        staging._hold_at(sim, staging._cup_xy(sim), 0.15, 0.3, in_hand=in_hand)
+        offset, axis = opts.in_hand_pose(view(sim.features()))
+        return bool(view(sim.features())["grasped"] > 0.5), offset, axis
+
+    held, calibrated_offset, straight = hold(None)
+    assert held and np.abs(straight).max() < 0.02
+    held, offset, axis = hold((np.array([0.0, 0.01, 0.0]), np.radians([20.0, 0.0, 0.0])))
+    assert held
+    assert offset[1] - calibrated_offset[1] == pytest.approx(0.01, abs=0.004)
+    assert abs(axis[1]) == pytest.approx(np.sin(np.radians(20.0)), abs=0.06) and abs(axis[0]) < 0.05
+    assert not np.allclose(domain.oracle_embedding(view(sim.features()))[0, -5:], 0.0)
+
+
+@pytest.mark.parametrize("option", ("lift", "carry", "place"))
+def test_cup_in_hand_probes_cover_the_in_hand_poses_a_chain_hands_over(domain, option):
+    """The probes of each cup-in-hand option reach as far off the calibrated grasp as the chain's real hand-overs
+    (the chain-finetuned lift's and carry's training starts: ends of live runs of the plan before them)."""
+    from retread.adaptation.library import Library
+    from retread.skills.rollout import SOURCE_CODES
+
+    library = Library.of(domain)
+    chain = {"lift": "lift-chain-finetune-53b99f", "carry": "carry-chain-finetune-4d9166", "place": "carry-chain-finetune-4d9166"}[option]
+    if not (library.has(option) and library.has(chain.split("-")[0], chain)):
+        pytest.skip(f"needs the shipped {option} and {chain}")
+    handed = library.record(chain.split("-")[0], chain)
+    starts = handed.origin.view() if option != "place" else handed.successful_ends().view()
+    episodes = library.record(option).episodes
+    probes = LAYOUT.view(episodes.features[episodes.extras["source"] == SOURCE_CODES["probe"]])
+    (chain_offset, chain_axis), (probe_offset, probe_axis) = opts.in_hand_pose(starts), opts.in_hand_pose(probes)
+    assert np.percentile(np.abs(probe_axis[:, 1]), 99) >= np.percentile(np.abs(chain_axis[:, 1]), 95)
+    # along the pads' width and the approach (the pads clamp the third); not the approach for lift: 5 % of the cups
+    # grasp hands lift sit over 7 mm deeper in the hand than the calibrated grasp, and no staged grasp settles there
+    # (closing the fingers for real included: 3.5 mm at most)
+    for axis in (1, 2) if option != "lift" else (1,):
+        spread = np.percentile(probe_offset[:, axis], [1, 99])
+        assert spread[0] <= np.percentile(chain_offset[:, axis], 5) and spread[1] >= np.percentile(chain_offset[:, axis], 95)
+
+
 def test_place_probes_cover_where_carry_really_ends(domain):
     """Place's competence data reaches as high and as tilted as carry's real ends (else the oracle extrapolates)."""
     from retread.adaptation.library import Library

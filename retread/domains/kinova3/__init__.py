@@ -23,7 +23,7 @@ import numpy as np
 
 from retread.domains.base import Domain, Stager
 from retread.domains.kinova3 import door_options
-from retread.domains.kinova3.options import CONTENTS_FEATURE, LAYOUT, OPTION_NAMES, SPECS, cup_axis_cos
+from retread.domains.kinova3.options import CONTENTS_FEATURE, LAYOUT, OPTION_NAMES, SPECS, cup_axis_cos, in_hand_pose
 from retread.domains.kinova3.options import facts as _facts
 from retread.errors import choose
 from retread.skills.option import OptionSpec
@@ -74,16 +74,21 @@ class Kinova3Domain(_Kinova3Scene):
         return _facts(features)
 
     def oracle_embedding(self, features) -> np.ndarray:
-        """Gripper relative to the cup, cup relative to target and table, hand orientation, grip state, cup tilt and contents.
+        """Gripper relative to the cup, cup relative to target and table, hand orientation, grip state, cup tilt and
+        contents, and where the cup sits in the hand (:func:`~.options.in_hand_pose`).
 
         Tilt is cos(cup axis, up), not a quaternion component: the cup's w also changes with
-        yaw, which place does not care about, so it would blur tilted starts with yawed ones.
+        yaw, which place does not care about, so it would blur tilted starts with yawed ones. The in-hand pose is
+        what the chain's failures differ in: lift after a real grasp fails from grasps ~1 cm off along the pads,
+        carry tips cups swung ~25 deg about the pads' axis, and every staged start used to hold the calibrated grasp.
         """
         cup, target = (np.atleast_2d(features[k]) for k in ("cup_pos", "target_pos"))
         table_z = np.atleast_1d(features["table_z"])
+        offset, axis = in_hand_pose(features)
         return np.column_stack([
             *hand_embedding(features, "cup_pos"), cup[:, 2] - table_z, (cup - target)[:, :2],
             np.atleast_1d(cup_axis_cos(features)), np.atleast_1d(features[CONTENTS_FEATURE]),
+            np.atleast_2d(offset), np.atleast_2d(axis),
         ])  # fmt: skip
 
     def start_pose(self, option: str, features) -> tuple[np.ndarray, np.ndarray]:

@@ -68,6 +68,28 @@ def cup_axis_cos(f: FeatureView) -> np.ndarray:
     return 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2)
 
 
+def quat_mat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) in (w, x, y, z) order."""
+    w, x, y, z = (q[..., i] for i in range(4))
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)  # fmt: skip
+
+
+def in_hand_pose(f: FeatureView) -> tuple[np.ndarray, np.ndarray]:
+    """Where the cup sits in the hand: its centre in the grip-site frame (m, x along the pads' axis, z the
+    approach), and its axis's x, y in that frame (0, 0 when it hangs straight along the approach axis, as in the
+    calibrated grasp; y is the swing about the pads' axis). The cup's turn about its own axis is left out: it is
+    round."""
+    ee_mat = quat_mat(np.asarray(f["ee_quat"], dtype=np.float64))
+    cup_axis = quat_mat(np.asarray(f["cup_quat"], dtype=np.float64))[..., :, 2]
+    offset = np.einsum("...ji,...j->...i", ee_mat, np.asarray(f["cup_pos"]) - np.asarray(f["ee_pos"]))
+    axis = np.einsum("...ji,...j->...i", ee_mat, cup_axis)
+    return offset, axis[..., :2]
+
+
 def ee_down_cos(f: FeatureView) -> np.ndarray:
     """cos of the angle between the gripper approach axis (grip site +z) and world down."""
     q = f["ee_quat"]

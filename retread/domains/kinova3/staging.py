@@ -44,6 +44,11 @@ MAX_CLOSING_STEPS = 20  # from fully open the pads meet a 4-6 cm object after 6-
 MAX_REDRAWS = 30
 LAYOUT_GRASPED = LAYOUT.slice("grasped").start
 _FLIP = np.diag([1.0, -1.0, -1.0])  # cup frame from grip-site frame: cup axis = -approach axis
+# grip-site x is the pads' axis: the Robotiq pads sit at +-3.4 cm along it and close along it
+IN_HAND_SHIFT = ((-0.015, 0.015), (-0.015, 0.01))  # m, :func:`sample_in_hand`'s range along grip y and z
+IN_HAND_SWING_DEG = 55.0  # about the pads' axis
+IN_HAND_LEAN_DEG = 15.0  # about grip y: towards a pad
+IN_HAND_SHARE = 0.6  # of a cup-in-hand probe's draws off the calibrated grasp (the rest keep it, as origins do)
 
 
 # --- rotations -------------------------------------------------------------------
@@ -174,18 +179,35 @@ def held_grasp(sim: Kinova3Simulator) -> dict:
     return calibrated_grasp(sim, "cup", measure)
 
 
-def stage_holding(sim: Kinova3Simulator, cup_pos, ee_mat, *, settle: int = HOLD_SETTLE_STEPS) -> bool:
-    """Cup held in the closed gripper, cup centre at ``cup_pos``, gripper orientation ``ee_mat``."""
+def stage_holding(sim: Kinova3Simulator, cup_pos, ee_mat, *, settle: int = HOLD_SETTLE_STEPS,
+                  in_hand: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
+    """Cup held in the closed gripper, cup centre at ``cup_pos``, gripper orientation ``ee_mat``; the calibrated
+    grasp, or ``in_hand`` = (shift of the cup, rotation vector of its turn), both in the grip-site frame, off it
+    (:func:`sample_in_hand`)."""
     grasp = held_grasp(sim)
+    shift, turn = in_hand if in_hand is not None else (np.zeros(3), np.zeros(3))
     cup_pos = np.asarray(cup_pos, dtype=np.float64)
-    ee_pos = cup_pos - ee_mat @ grasp["cup_offset"]
+    ee_pos = cup_pos - ee_mat @ (grasp["cup_offset"] + shift)
     _, ok = sim.solve_ik(ee_pos, ee_mat)
     sim.set_gripper(grasp["gripper_qpos"], 1.0)
-    sim.set_cup_pose(cup_pos, mat2quat(ee_mat @ _FLIP))
+    angle = float(np.linalg.norm(turn))
+    in_hand_turn = rot_axis(turn / angle, angle) if angle > 0 else np.eye(3)
+    sim.set_cup_pose(cup_pos, mat2quat(ee_mat @ in_hand_turn @ _FLIP))
     sim.finish_staging()
     if settle:
         sim.settle(settle, gripper=1.0)
     return ok
+
+
+def sample_in_hand(rng) -> tuple[np.ndarray, np.ndarray]:
+    """A grasp off the calibrated one, as a chain really hands the cup over (95 % of the starts the chain-finetuned
+    lift and carry were handed: up to ~1 cm off along the pads' width and the approach axis, swung up to ~30 deg
+    about the pads' axis, ~45 deg where carry really ends, leaning ~12 deg towards a pad): the cup shifted within
+    :data:`IN_HAND_SHIFT` (grip y, z; the pads clamp along x), swung within :data:`IN_HAND_SWING_DEG` and leaning
+    within :data:`IN_HAND_LEAN_DEG`, as a rotation vector in the grip-site frame."""
+    shift = np.array([0.0, *(rng.uniform(low, high) for low, high in IN_HAND_SHIFT)])
+    swing, lean = (np.radians(rng.uniform(-limit, limit)) for limit in (IN_HAND_SWING_DEG, IN_HAND_LEAN_DEG))
+    return shift, np.array([swing, lean, 0.0])
 
 
 def redraw(sim: Kinova3Base, spec: OptionSpec, draw: Callable[[], bool]) -> None:
@@ -246,10 +268,10 @@ def grasp_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 # --- cup in hand ---------------------------------------------------------------------
 
 
-def _hold_at(sim, cup_xy, height, yaw, tilt=(0.0, 0.0)) -> bool:
+def _hold_at(sim, cup_xy, height, yaw, tilt=(0.0, 0.0), in_hand=None) -> bool:
     table_z = table_top_z(sim)
     cup_pos = np.array([cup_xy[0], cup_xy[1], table_z + CUP_HALF_HEIGHT + height])
-    stage_holding(sim, cup_pos, gripper_down(yaw, *tilt))
+    stage_holding(sim, cup_pos, gripper_down(yaw, *tilt), in_hand=in_hand)
     f = sim.features()
     return bool(f[LAYOUT_GRASPED] > 0.5) and not sim.violations()
 
@@ -261,13 +283,22 @@ def lift_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 
 
 def lift_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
-    """Cup grasped anywhere over the placement area, 0-8 cm up, yaw +-90 deg, tilted up to 10 deg."""
+    """Cup grasped anywhere over the placement area, 0-8 cm up, yaw +-90 deg, tilted up to 10 deg, off the
+    calibrated grasp (:func:`sample_in_hand`) :data:`IN_HAND_SHARE` of the time; or, as often as the cup stands on
+    the table, grasped for real where it stands: the fingers closed from an open hand anywhere grasp's probe starts
+    (:func:`close_on_object`), which is where a grasp really ends."""
 
     def draw():
+        on_table = rng.uniform() < 0.3
+        if on_table and rng.uniform() < IN_HAND_SHARE:
+            xy, dz = 0.9 * NEAR_XY, 0.9 * NEAR_Z
+            return (stage_open_hand(sim, *_grasp_pose(sim, rng, xy, (-dz, dz), 20.0, np.pi / 2))
+                    and close_on_object(sim, sample_squeeze(rng)))
         xy = np.array([rng.uniform(*PLACEMENT_X), rng.uniform(*PLACEMENT_Y)]) + np.asarray(TABLE_OFFSET[:2])
-        height = 5e-4 if rng.uniform() < 0.3 else rng.uniform(0.0, 0.08)
+        height = 5e-4 if on_table else rng.uniform(0.0, 0.08)
         tilt = sample_tilt(rng, 10.0) if height > 0.01 else (0.0, 0.0)
-        return _hold_at(sim, xy, height, rng.uniform(-np.pi / 2, np.pi / 2), tilt)
+        in_hand = sample_in_hand(rng) if height > 0.02 and rng.uniform() < IN_HAND_SHARE else None
+        return _hold_at(sim, xy, height, rng.uniform(-np.pi / 2, np.pi / 2), tilt, in_hand)
 
     redraw(sim, SPECS["lift"], draw)
 
@@ -280,12 +311,15 @@ def carry_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 
 
 def carry_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
-    """Cup held anywhere over the table, bottom 11-30 cm up, yaw +-90 deg, tilted up to 10 deg."""
+    """Cup held anywhere over the table, bottom 11-30 cm up, yaw +-90 deg, tilted up to 10 deg, off the calibrated
+    grasp (:func:`sample_in_hand`) :data:`IN_HAND_SHARE` of the time."""
 
     def draw():
         xy = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.3, 0.3)]) + np.asarray(TABLE_OFFSET[:2])
+        in_hand = sample_in_hand(rng) if rng.uniform() < IN_HAND_SHARE else None
         return _hold_at(
-            sim, xy, rng.uniform(LIFT_HEIGHT + 0.01, 0.30), rng.uniform(-np.pi / 2, np.pi / 2), sample_tilt(rng, 10.0)
+            sim, xy, rng.uniform(LIFT_HEIGHT + 0.01, 0.30), rng.uniform(-np.pi / 2, np.pi / 2), sample_tilt(rng, 10.0),
+            in_hand,
         )
 
     redraw(sim, SPECS["carry"], draw)
@@ -299,7 +333,8 @@ def place_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 
 
 def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
-    """Cup held within 2.5 cm over the target, bottom 11-36 cm up, yaw +-90 deg, tilted up to 30 deg.
+    """Cup held within 2.5 cm over the target, bottom 11-36 cm up, yaw +-90 deg, tilted up to 30 deg, off the
+    calibrated grasp (:func:`sample_in_hand`) :data:`IN_HAND_SHARE` of the time.
 
     All of INIT the arm can hold the cup in, not just where place trains: carry really ends
     21-33 cm up and 6-28 deg tilted, and probes only up to 25 cm and 10 deg left the
@@ -314,6 +349,7 @@ def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
             rng.uniform(LIFT_HEIGHT + 0.01, 0.36),
             rng.uniform(-np.pi / 2, np.pi / 2),
             sample_tilt(rng, 30.0),
+            sample_in_hand(rng) if rng.uniform() < IN_HAND_SHARE else None,
         )
 
     redraw(sim, SPECS["place"], draw)

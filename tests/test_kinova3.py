@@ -680,7 +680,8 @@ def test_oracle_embedding_sees_cup_tilt_not_cup_yaw(domain):
 
 def test_in_hand_pose_reads_the_shift_and_the_swing_a_stager_holds_the_cup_with(domain, sim):
     """Staged off the calibrated grasp (shifted along the pads' width, swung about their axis), the cup settles held
-    and :func:`in_hand_pose` reads back the shift and the swing; the calibrated grasp reads as centred and straight."""
+    and :func:`in_hand_pose` reads back the shift and the swing; the calibrated grasp reads as centred and straight.
+    The oracle's in-hand columns are zero for an open hand."""
     from retread.domains.kinova3 import staging
 
     def hold(in_hand):
@@ -696,6 +697,8 @@ def test_in_hand_pose_reads_the_shift_and_the_swing_a_stager_holds_the_cup_with(
     assert offset[1] - calibrated_offset[1] == pytest.approx(0.01, abs=0.004)
     assert abs(axis[1]) == pytest.approx(np.sin(np.radians(20.0)), abs=0.06) and abs(axis[0]) < 0.05
     assert not np.allclose(domain.oracle_embedding(view(sim.features()))[0, -5:], 0.0)
+    stage(domain, sim, "grasp", np.random.default_rng(4))  # an open hand over the cup holds nothing
+    assert np.allclose(domain.oracle_embedding(view(sim.features()))[0, -5:], 0.0)
 
 
 @pytest.mark.parametrize("option", ("lift", "carry", "place"))

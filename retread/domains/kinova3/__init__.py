@@ -75,7 +75,7 @@ class Kinova3Domain(_Kinova3Scene):
 
     def oracle_embedding(self, features) -> np.ndarray:
         """Gripper relative to the cup, cup relative to target and table, hand orientation, grip state, cup tilt and
-        contents, and where the cup sits in the hand (:func:`~.options.in_hand_pose`).
+        contents, and where the cup sits in the hand when the hand holds it (:func:`~.options.in_hand_pose`).
 
         Tilt is cos(cup axis, up), not a quaternion component: the cup's w also changes with
         yaw, which place does not care about, so it would blur tilted starts with yawed ones. The in-hand pose is
@@ -85,10 +85,11 @@ class Kinova3Domain(_Kinova3Scene):
         cup, target = (np.atleast_2d(features[k]) for k in ("cup_pos", "target_pos"))
         table_z = np.atleast_1d(features["table_z"])
         offset, axis = in_hand_pose(features)
+        held = (np.atleast_1d(features["grasped"]) > 0.5)[:, None]  # an open hand holds nothing: zeros, which add no distance
         return np.column_stack([
             *hand_embedding(features, "cup_pos"), cup[:, 2] - table_z, (cup - target)[:, :2],
             np.atleast_1d(cup_axis_cos(features)), np.atleast_1d(features[CONTENTS_FEATURE]),
-            np.atleast_2d(offset), np.atleast_2d(axis),
+            held * np.atleast_2d(offset), held * np.atleast_2d(axis),
         ])  # fmt: skip
 
     def start_pose(self, option: str, features) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,15 @@ import numpy as np
 import pytest
 
 from retread.composability.distance import PoseIndex, pose_distance, rho
-from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS, CompetenceModel, Oracle, PairPrediction, ValueModel
+from retread.composability.oracle import (
+    ESTIMATORS,
+    PER_START_ESTIMATORS,
+    CompetenceModel,
+    Oracle,
+    PairPrediction,
+    ValueModel,
+    kept_columns,
+)
 from retread.composability.sets import OptionRecord
 from retread.errors import RetreadError
 from retread.skills.features import FeatureLayout
@@ -625,6 +633,16 @@ def test_the_interval_for_n_runs_holds_a_measurement_over_n_runs(chain, estimato
     assert wide_low == pytest.approx(pred.low, abs=0.005) and wide_high == pytest.approx(pred.high, abs=0.005)
     with pytest.raises(ValueError, match="runs must be at least 1"):
         pred.interval_for_runs(0)
+
+
+def test_kept_columns_are_the_ones_an_option_ends_as_it_started():
+    """Column 0 the option sets (ends at 2 whatever the start), column 1 it leaves as it was (up to noise), column 2
+    it halves, column 3 never varies: only column 1 is kept."""
+    rng = np.random.default_rng(8)
+    starts = np.column_stack([rng.normal(size=500), rng.normal(size=500), rng.normal(size=500), np.ones(500)])
+    ends = np.column_stack([np.full(500, 2.0), starts[:, 1] + 0.05 * rng.normal(size=500), starts[:, 2] / 2, np.ones(500)])
+    assert kept_columns(starts, ends).tolist() == [0.0, 1.0, 0.0, 0.0]
+    assert kept_columns(starts[:1], ends[:1]).tolist() == [0.0] * 4
 
 
 def test_resampled_competence_outside_the_recorded_starts_spans_the_nearest_cluster_and_the_average():

@@ -345,6 +345,20 @@ class ValueModel(RecordedStarts):
         return np.concatenate([fit.intercept_, fit.coef_[0]])
 
 
+def kept_columns(starts: np.ndarray, ends: np.ndarray, min_correlation: float = 0.9, slack: float = 0.2) -> np.ndarray:
+    """Per column, 1.0 where an option's successful episodes end as they started, up to noise (correlation of end
+    and start at least ``min_correlation``, least-squares slope within ``slack`` of 1), else 0.0."""
+    if len(starts) < 2:
+        return np.zeros(starts.shape[1])
+    spread, end_spread = starts - starts.mean(axis=0), ends - ends.mean(axis=0)
+    variance, end_variance = (spread**2).sum(axis=0), (end_spread**2).sum(axis=0)
+    covariance = (spread * end_spread).sum(axis=0)
+    varies = (variance > 1e-12 * len(starts)) & (end_variance > 0)
+    slope = np.where(varies, covariance / np.maximum(variance, 1e-300), 0.0)
+    correlation = np.where(varies, covariance / np.sqrt(np.maximum(variance * end_variance, 1e-300)), 0.0)
+    return ((correlation >= min_correlation) & (np.abs(slope - 1.0) <= slack)).astype(float)
+
+
 class CompetenceModel(SuccessModel):
     """:class:`SuccessModel` of an option's own episodes, and an estimate of its end state.
 
@@ -358,10 +372,13 @@ class CompetenceModel(SuccessModel):
         super().__init__(starts, episodes.extras["success"], k, metric)
         ok = episodes.extras["success"]
         self.success_tree = cKDTree(self.standardise(starts)[ok]) if ok.any() else None
-        self.success_ends = episodes.extras["end_features"][ok]
+        self.success_starts = starts[ok]
+        self.success_ends = embed(episodes.layout.view(episodes.extras["end_features"][ok]))
+        self.kept = kept_columns(self.success_starts, self.success_ends)
 
     def forward(self, embedded: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Where o_j would end from here: the end of one of the k nearest recorded successful episodes, drawn at random.
+        """Where o_j would end from here (embedded): the end of one of the k nearest recorded successful episodes,
+        drawn at random, with the columns the option keeps (:func:`kept_columns`) taken from this start.
 
         Not just the nearest one: through a chain the nearest-episode map collapses the ends
         onto a handful of recorded episodes (7 distinct Kinova3 carry ends from 965 starts),
@@ -370,7 +387,8 @@ class CompetenceModel(SuccessModel):
         k = min(self.k, len(self.success_ends))
         _, idx = self.success_tree.query(self.standardise(embedded), k=k)
         idx = idx.reshape(len(embedded), k)
-        return self.success_ends[idx[np.arange(len(embedded)), rng.integers(k, size=len(embedded))]]
+        drawn = idx[np.arange(len(embedded)), rng.integers(k, size=len(embedded))]
+        return self.success_ends[drawn] + self.kept * (embedded - self.success_starts[drawn])
 
 
 class Oracle:
@@ -507,23 +525,23 @@ class Oracle:
         """:meth:`chain`, and the weights again under ``model_draws`` resampled success models
         (:meth:`RecordedStarts.predict_resampled`), shape (model_draws, ends)."""
         first = records[0]
-        ends = first.successful_ends().features
-        weights = np.ones(len(ends))
-        drawn = np.ones((model_draws, len(ends)))
+        ends = first.successful_ends()
+        embedded = self.embed(ends.view()) if len(ends) else np.zeros((0, 0))
+        weights = np.ones(len(embedded))
+        drawn = np.ones((model_draws, len(embedded)))
         prefix = [first.own_success()]
         draws = np.random.default_rng(FORWARD_DRAWS_SEED)  # part of the estimate, so not the bootstrap's seed
         for position, record in enumerate(records[1:], start=1):
-            if len(ends) == 0:
+            if len(embedded) == 0:
                 prefix.append(0.0)
                 continue
             model, competence = self.success_model(record), self.competence(record)
-            embedded = self.embed(first.layout.view(ends))
             weights = weights * model.predict(embedded)
             if model_draws:
                 drawn = drawn * model.predict_resampled(embedded, model_draws, resample)
             prefix.append(first.own_success() * float(weights.mean()))
             if position < len(records) - 1 and competence.success_tree is not None:
-                ends = competence.forward(embedded, draws)
+                embedded = competence.forward(embedded, draws)
         return prefix, weights, drawn
 
     def sequence(self, records: Sequence[OptionRecord]) -> SequencePrediction:

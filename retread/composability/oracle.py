@@ -96,6 +96,7 @@ class PairPrediction:
 
 
 RUNS_DRAWS_SEED = 0  # the binomial draws of :meth:`SequencePrediction.interval_for_runs`
+RUNS_DRAWS_PER_RATE = 20  # binomial draws per bootstrap draw of the rate: 10 000 from the default 500
 
 
 @dataclass
@@ -118,7 +119,7 @@ class SequencePrediction:
         if runs < 1:
             raise ValueError(f"runs must be at least 1, not {runs}")
         rates = self.draws if len(self.draws) else np.array([self.success])
-        measured = np.random.default_rng(RUNS_DRAWS_SEED).binomial(runs, np.repeat(rates, 20)) / runs
+        measured = np.random.default_rng(RUNS_DRAWS_SEED).binomial(runs, np.repeat(rates, RUNS_DRAWS_PER_RATE)) / runs
         low, high = np.quantile(measured, [(1 - level) / 2, (1 + level) / 2])
         return float(low), float(high)
 

@@ -210,6 +210,12 @@ def sample_in_hand(rng) -> tuple[np.ndarray, np.ndarray]:
     return shift, np.array([swing, lean, 0.0])
 
 
+def probe_in_hand(rng) -> tuple[np.ndarray, np.ndarray] | None:
+    """A cup-in-hand probe's grasp: :func:`sample_in_hand` :data:`IN_HAND_SHARE` of the time, else the calibrated
+    one (None)."""
+    return sample_in_hand(rng) if rng.uniform() < IN_HAND_SHARE else None
+
+
 def redraw(sim: Kinova3Base, spec: OptionSpec, draw: Callable[[], bool]) -> None:
     """Call ``draw`` until it stages a clean state inside ``spec``'s INIT.
 
@@ -297,7 +303,7 @@ def lift_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
         xy = np.array([rng.uniform(*PLACEMENT_X), rng.uniform(*PLACEMENT_Y)]) + np.asarray(TABLE_OFFSET[:2])
         height = 5e-4 if on_table else rng.uniform(0.0, 0.08)
         tilt = sample_tilt(rng, 10.0) if height > 0.01 else (0.0, 0.0)
-        in_hand = sample_in_hand(rng) if height > 0.02 and rng.uniform() < IN_HAND_SHARE else None
+        in_hand = probe_in_hand(rng) if height > 0.02 else None
         return _hold_at(sim, xy, height, rng.uniform(-np.pi / 2, np.pi / 2), tilt, in_hand)
 
     redraw(sim, SPECS["lift"], draw)
@@ -316,7 +322,7 @@ def carry_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 
     def draw():
         xy = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.3, 0.3)]) + np.asarray(TABLE_OFFSET[:2])
-        in_hand = sample_in_hand(rng) if rng.uniform() < IN_HAND_SHARE else None
+        in_hand = probe_in_hand(rng)
         return _hold_at(
             sim, xy, rng.uniform(LIFT_HEIGHT + 0.01, 0.30), rng.uniform(-np.pi / 2, np.pi / 2), sample_tilt(rng, 10.0),
             in_hand,
@@ -349,7 +355,7 @@ def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
             rng.uniform(LIFT_HEIGHT + 0.01, 0.36),
             rng.uniform(-np.pi / 2, np.pi / 2),
             sample_tilt(rng, 30.0),
-            sample_in_hand(rng) if rng.uniform() < IN_HAND_SHARE else None,
+            probe_in_hand(rng),
         )
 
     redraw(sim, SPECS["place"], draw)

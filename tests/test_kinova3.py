@@ -287,6 +287,28 @@ def test_term_implies_next_init_on_feature_batches(domain, sim):
         np.testing.assert_array_equal(domain.spec(a).holds("term", f), domain.spec(b).holds("init", f))
 
 
+def test_carry_keeps_going_when_the_held_cup_dips_below_where_lift_stops(domain, sim):
+    """Lift's TERM stops at LIFT_HEIGHT, carry's INIT: carry's maintenance must not end it for a millimetre's dip."""
+    from retread.domains.kinova3.constants import CARRY_MAINTAIN_HEIGHT, LIFT_HEIGHT
+
+    features = stage(domain, sim, "carry", np.random.default_rng(16))
+    spec = domain.spec("carry")
+
+    def sunk_to(height):
+        f = features.copy()
+        dz = height - opts.cup_height(view(f))
+        f[LAYOUT.slice("cup_pos")][2] += dz
+        f[LAYOUT.slice("ee_pos")][2] += dz
+        return view(f)
+
+    dipped = sunk_to(LIFT_HEIGHT - 0.005)
+    assert not spec.holds("init", dipped) and spec.holds("maintain", dipped)
+    assert not spec.holds("maintain", sunk_to(CARRY_MAINTAIN_HEIGHT - 0.005))  # down near the table
+    released = sunk_to(LIFT_HEIGHT).array.copy()
+    released[LAYOUT.slice("grasped")] = 0.0
+    assert not spec.holds("maintain", view(released))
+
+
 def test_predicates_are_vectorised(domain, sim):
     rng = np.random.default_rng(15)
     batch = _jittered_batch([stage(domain, sim, o, rng) for o in OPTIONS], rng, copies=10)

@@ -60,6 +60,7 @@ LIFT_HEIGHT = 0.10  # lifted: cup bottom at least this above the table top
 CARRY_XY = 0.03  # carry TERM: cup within this of the target horizontally
 PLACE_XY = 0.04  # place TERM: cup on the table within this of the target
 PLACE_MAINTAIN_XY = 0.10  # place may not drift further than this from the target
+CARRY_MAINTAIN_HEIGHT = 0.05  # carry may not let the held cup sink below this above the table (half LIFT_HEIGHT)
 GRASP_MAINTAIN_XY = 0.04
 GRASP_MAINTAIN_Z = 0.03
 

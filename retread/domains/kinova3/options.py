@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from retread.domains.kinova3.constants import (
+    CARRY_MAINTAIN_HEIGHT,
     CARRY_XY,
     CUP_HALF_HEIGHT,
     EE_DOWN_DEG,
@@ -198,6 +199,13 @@ def lift_maintain(f):
     return holding(f)
 
 
+def carry_maintain(f):
+    """Keep hold of the cup, well clear of the table. INIT (``lifted``) would do it at the boundary lift's TERM stops
+    on: measured in the repaired chain, 11 of 53 carries failed 2-5 steps in, the cup held, dipped 1-7 mm below
+    LIFT_HEIGHT as the arm turned from rising to carrying."""
+    return grasped(f) & (cup_height(f) >= CARRY_MAINTAIN_HEIGHT)
+
+
 def place_maintain(f):
     """Descending and releasing break ``above_target`` (not lifted, not grasped): stay near the target."""
     return cup_to_target_xy(f) <= PLACE_MAINTAIN_XY
@@ -306,6 +314,7 @@ SPECS: dict[str, OptionSpec] = {
         horizon=200,
         shaping_scale=SHAPING_SCALE,
         progress_weight=PROGRESS_WEIGHT,
+        maintain=carry_maintain,
         description=f"carry the lifted cup until it is within {CARRY_XY:.2f} m above the target",
     ),
     "place": OptionSpec(

@@ -271,6 +271,8 @@ def probe_cmd(
     episodes: Optional[int] = typer.Option(None, help="probe episodes to roll out (default: the YAML's probe_episodes)"),
     seed: Optional[int] = typer.Option(None, help="default: the seed the option was trained with"),
     variant: Optional[str] = typer.Option(None, help="an adapted zoo entry of OPTION to re-probe instead, by its name or its id"),
+    result_set: bool = typer.Option(False, help="re-record a result method's result set too, stopped at OPTION's TERM "
+                                                "as a plan runs it"),
 ):
     """Re-roll a zoo option's probe episodes from the domain's probe sampler (for the competence model; no training)."""
     from retread.domains import get_domain
@@ -278,9 +280,12 @@ def probe_cmd(
     from retread.stats import rate_with_interval
 
     dom = get_domain(domain)
-    entry, probes = reprobe(dom, dom.spec(option).name, episodes, variant=variant, seed=seed)  # spec(): did-you-mean
+    entry, probes = reprobe(dom, dom.spec(option).name, episodes, variant=variant, seed=seed,  # spec(): did-you-mean
+                            result_set=result_set)
     console.print(f"{variant or option}: {len(probes)} new probe episodes in {entry.path / 'episodes.npz'}; "
                   f"success {_interval(rate_with_interval(probes.extras['success']))}")
+    if result_set:
+        console.print(f"  result set re-recorded: success {_interval(entry.manifest['success_own_origin'])}")
 
 
 @app.command("adapt", cls=RegistryHelp)

@@ -272,6 +272,15 @@ def relative_to_origin(library: Library, manifest: dict) -> str:
     return f"{ratio:.2f}×" if converged else f"≤ {ratio:.2f}× (Origin not converged in {samples:,})"
 
 
+# what a domain's manifests measured under an option definition it has since changed (each keeps what it measured)
+MEASURED_BEFORE = {
+    "kinova3": "The pairs here that run carry were measured while carry's maintenance condition was its INIT (the cup at "
+               "least LIFT_HEIGHT = 10 cm above the table), which ended a carry whose held cup dipped a millimetre below "
+               "that, where lift hands it over; carry now keeps going while it holds the cup 5 cm clear of the table. "
+               "The whole-task runs and the calibration on this page were measured with the current condition.",
+}
+
+
 def repairs_section(library: Library) -> list[str]:
     adapted = [e.manifest for e in library.entries() if e.manifest.get("kind") == "adapted" and "after" in e.manifest]
     if not adapted:
@@ -290,6 +299,7 @@ def repairs_section(library: Library) -> list[str]:
             "Pair success measured by the adapter before and after, from where the pair starts in the plan (the upstream's "
             "own origin, or the ends of the options before it); samples to convergence, or every step of the budget "
             "used without converging; samples relative to the paper's Origin on the same pair.", "",
+            *([MEASURED_BEFORE[library.domain.name], ""] if library.domain.name in MEASURED_BEFORE else []),
             *table(["pair", "method", "retrains", "samples", "converged", "budget", "measured before", "measured after",
                     "predicted after", "samples vs Origin", "command"], rows),
             "Eval success at each check:", "", *curves, ""]

@@ -490,3 +490,36 @@ def test_library_sees_a_reprobed_entry(tmp_path):
     reprobe(library.domain, "lift", 5, zoo=tmp_path)
     assert library.entry("lift").manifest["probes"]["episodes"] == 5
     assert len(library.record("lift").episodes) == len(read_entry(tmp_path / "lift").sample_set("episodes"))
+
+
+@needs_zoo
+def test_a_result_methods_recorded_sets_run_the_option_as_a_plan_does(library, tiny, tmp_path, monkeypatch):
+    """Trained to end at a goal pose, recorded stopped at TERM: where a plan really ends it."""
+    import retread.domains.training as domain_training
+    from retread.adaptation.tasks import GoalPoseTask
+    from retread.domains.base import OptionTask
+    from retread.domains.training import option_job, reprobe
+
+    job = get_adapter("rm-centroid").job(_pair(library, "carry", "place", tmp_path))
+    assert all(isinstance(job.make_env(p).task, GoalPoseTask) for p in ("train", "eval"))
+    assert all(type(job.make_env(p).task) is OptionTask for p in ("record", "probe"))
+    assert type(option_job(library.domain, "carry").make_env("record").task) is OptionTask
+
+    adapted = get_adapter("rm-centroid").adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=lambda _: None)
+    zoo = tmp_path / "rerecorded"
+    shutil.copytree(library.root, zoo)
+    monkeypatch.setattr(domain_training, "option_config", tiny_config)
+    entry, _ = reprobe(library.domain, "carry", 4, variant=adapted.variant, zoo=zoo, result_set=True)
+    result = entry.sample_set("result")
+    assert len(result) == tiny_config(library.domain, "carry").result_episodes
+    assert entry.manifest["result_set"]["command"].endswith(f"--variant {adapted.variant} --result-set")
+    ends = result.layout.view(result.features[result.extras["success"]])
+    assert library.domain.spec("carry").holds("term", ends).all()
+    with pytest.raises(RetreadError, match="already stops there"):
+        reprobe(library.domain, "carry", 4, zoo=zoo, result_set=True)
+
+
+def _pair(library, upstream, downstream, run_dir):
+    pair = PairToAdapt(library, library.record(upstream), library.record(downstream), 0, library.oracle())
+    pair.pools = pair.start_pools(run_dir, "upstream", 0)  # no context: the recorded sets, nothing rolled out
+    return pair

@@ -4,16 +4,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from retread.defaults import RUNS_DIR
-from retread.domains.base import BroadInit, Domain, Mixture, OptionTask, OwnOrigin, StartDistribution
+from retread.domains.base import BroadInit, Domain, Mixture, OptionTask, OwnOrigin, StartDistribution, StatePool
 from retread.errors import RetreadError, validated
 from retread.skills.config import TrainConfig, resolve
 from retread.skills.io import exclusive_dir
 from retread.skills.option import SB3Policy
-from retread.skills.rollout import SOURCE_CODES, merge_sets
+from retread.skills.rollout import SOURCE_CODES, episodes_set, merge_sets
 from retread.skills.samples import SampleSet
-from retread.skills.training import TrainingJob, TrainResult, probe_set, train
+from retread.skills.training import TrainingJob, TrainResult, probe_set, result_episodes, result_set_of, train
 from retread.skills.zoo import ZooEntry, library_versions, locate_entry, named_dir, publish, read_entry, resolve_variant
+from retread.stats import rate_with_interval
 
 
 def option_job(
@@ -28,13 +31,16 @@ def option_job(
     """A training job whose episodes start from ``start`` (default: the option's own origin stager).
 
     Convergence and the result set are measured from ``judged_from`` (default: the start distribution the
-    option is trained from); the probe env samples INIT broadly.
+    option is trained from); the probe env samples INIT broadly. Training and convergence use ``task``; the
+    recorded sets (``record``: the result set, ``probe``) run the option as a plan does, stopped at its own TERM:
+    a plan ends a result method's Kinova3 grasp as soon as it holds the cup, not at the pose it was trained to
+    reach, so sets recorded at that pose told the oracle of ends the plan never hands over.
     """
     start = start or OwnOrigin()
-    starts = {"train": start, "eval": judged_from or start, "probe": BroadInit()}
+    starts = {"train": start, "eval": judged_from or start, "record": judged_from or start, "probe": BroadInit()}
 
     def make_env(purpose: str):
-        return domain.make_env(option, start=starts[purpose], task=task)
+        return domain.make_env(option, start=starts[purpose], task=task if purpose in ("train", "eval") else None)
 
     return TrainingJob(option, domain.name, domain.layout, make_env, warm_start)
 
@@ -112,13 +118,15 @@ def train_independent(
 
 @validated(unchecked=("domain",))
 def reprobe(domain: Domain, option: str, episodes: int | None = None, *, variant: str | None = None,
-            seed: int | None = None, zoo: Path | None = None) -> tuple[ZooEntry, SampleSet]:
+            seed: int | None = None, zoo: Path | None = None, result_set: bool = False) -> tuple[ZooEntry, SampleSet]:
     """Re-roll a zoo option's probe episodes from the domain's current probe stager; the policy is unchanged.
 
     The probes only feed the competence model, so a broader probe stager needs
     rollouts, not retraining. The result episodes are kept; the manifest says
     which command made the new probes. ``variant`` names an adapted entry of
-    ``option``, by its long name or its id. Returns the entry and the new probe episodes.
+    ``option``, by its long name or its id. ``result_set`` re-rolls the result set too, from the starts the entry
+    was trained from, with the option run as a plan runs it (an entry made before the recorded sets stopped at TERM
+    records where the plan really leaves it). Returns the entry and the new probe episodes.
     """
     zoo = zoo or domain.zoo_dir
     variant = resolve_variant(zoo, variant, domain.name) if variant else None  # an id: the long name it stands for
@@ -126,16 +134,31 @@ def reprobe(domain: Domain, option: str, episodes: int | None = None, *, variant
     entry = read_entry(path)
     if entry.option != option:
         raise RetreadError(f"{variant!r} is an adaptation of {entry.option}, not of {option}")
-    seed = entry.manifest["seed"] if seed is None else seed
-    episodes = option_config(domain, option).probe_episodes if episodes is None else episodes
+    m = entry.manifest
+    if result_set and not (m.get("kind") == "adapted" and m["pair"][0] == option):
+        raise RetreadError(f"{variant or option} was trained on its own TERM, so its result set already stops there; "
+                           "--result-set re-records a result method's entry (one that retrained the upstream)")
+    seed = m["seed"] if seed is None else seed
+    config = option_config(domain, option)
+    episodes = config.probe_episodes if episodes is None else episodes
     with exclusive_dir(path, "re-probed"):
         observation_space, action_space = domain.spaces()
         policy = SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
-        probes = probe_set(option_job(domain, option), policy, episodes, seed)
+        job = option_job(domain, option, start=StatePool(entry.sample_set("origin").states) if result_set else None)
+        probes = probe_set(job, policy, episodes, seed)
         old = entry.sample_set("episodes")
-        kept = old.subset(old.extras["source"] != SOURCE_CODES["probe"])
-        command = f"retread probe {option} --domain {domain.name} --episodes {episodes} --seed {seed}"
-        entry.replace_set("episodes", merge_sets([kept, probes]),
-                          probes={"command": command + (f" --variant {variant}" if variant else ""),
-                                  "episodes": episodes, "seed": seed, "versions": library_versions()})
+        replaced = [SOURCE_CODES["probe"], *([SOURCE_CODES["result"]] if result_set else [])]
+        parts = [old.subset(~np.isin(old.extras["source"], replaced)), probes]
+        command = f"retread probe {option} --domain {domain.name} --episodes {episodes} --seed {seed}" + \
+            (f" --variant {variant}" if variant else "")
+        if result_set:
+            results = result_episodes(job, policy, config.result_episodes, seed)
+            entry.replace_set("result", result_set_of(job, results, seed),
+                              success_own_origin=rate_with_interval([e.success for e in results]),
+                              result_set={"command": command + " --result-set", "episodes": len(results), "seed": seed})
+            parts.append(episodes_set(results, source="result", option=option, domain=domain.name,
+                                      layout=domain.layout, seed=seed))
+            command += " --result-set"
+        entry.replace_set("episodes", merge_sets(parts),
+                          probes={"command": command, "episodes": episodes, "seed": seed, "versions": library_versions()})
     return entry, probes

@@ -3,9 +3,10 @@
 The trainer is generic over Gymnasium envs that follow the OptionEnv info
 contract (``is_success`` and, at episode end, ``start_features``,
 ``start_state``, ``features``, ``end_state``, ``steps``). ``make_env(purpose)``
-builds the env for ``"train"``, ``"eval"`` (where convergence is judged and
-the result set rolled out: the option's own origin, or the starts a repair must
-fix) and ``"probe"`` (broad INIT, for the competence model).
+builds the env for ``"train"``, ``"eval"`` (where convergence is judged: the
+option's own origin, or the starts a repair must fix), ``"record"`` (where the
+result set is rolled out: the same starts, the option run as a plan runs it)
+and ``"probe"`` (broad INIT, for the competence model).
 
 Run directory::
 
@@ -45,12 +46,13 @@ from retread.skills.features import FeatureLayout
 from retread.skills.io import (atomic_dir, exclusive_dir, recover_dir, sha256_file, write_bytes_atomic, write_json_atomic,
                                write_npz_atomic)
 from retread.skills.option import SB3Policy
-from retread.skills.rollout import episodes_set, merge_sets, rollout, success_rate
+from retread.skills.rollout import Episode, episodes_set, merge_sets, rollout, success_rate
 from retread.skills.samples import SampleSet
 from retread.stats import rate_with_interval
 
 
-PROBE_SEED_OFFSET = 40_000  # apart from the eval (+10k), confirmation (+20k) and result (+30k) episode seeds
+RESULT_SEED_OFFSET = 30_000  # apart from the eval (+10k) and confirmation (+20k) episode seeds
+PROBE_SEED_OFFSET = 40_000  # and from the result set's
 CHECKPOINT_PARTS = ("model.zip", "replay.pkl", "origin.npz", "episode.npz", "state.json")
 # parts a checkpoint travels without (git keeps neither): the resume is then not exact, and says so
 TRAVELS_WITHOUT = ("replay.pkl", "episode.npz")
@@ -436,24 +438,13 @@ class _Trainer:
         self.write_manifest(self.run_dir, int(model.num_timesteps), ("model.zip",))
 
         self.log(f"[{job.option}] rolling out {cfg.result_episodes} result episodes and {cfg.probe_episodes} probe episodes")
-        results = rollout(self.eval_env, policy, cfg.result_episodes, seed=cfg.seed + 30_000)
+        results = result_episodes(job, policy, cfg.result_episodes, cfg.seed)
         if not self.recorder.features:  # a warm start that worked before any training episode: it ran from these
             for episode in results:
                 self.recorder.add({"start_features": episode.start_features, "start_state": episode.start_state,
                                    "is_success": episode.success})
         self.recorder.to_set(cfg.seed).save(self.run_dir / "origin.npz")
-        result_set = SampleSet(
-            "result",
-            job.option,
-            job.domain,
-            job.layout,
-            np.array([e.end_features for e in results]),
-            np.array([e.end_state for e in results]),
-            {"success": np.array([e.success for e in results], dtype=bool),
-             "start_features": np.array([e.start_features for e in results])},
-            cfg.seed,
-        )
-        result_set.save(self.run_dir / "result.npz")
+        result_set_of(job, results, cfg.seed).save(self.run_dir / "result.npz")
         parts = [episodes_set(results, source="result", option=job.option, domain=job.domain, layout=job.layout, seed=cfg.seed)]
         if cfg.probe_episodes:
             parts.append(probe_set(job, policy, cfg.probe_episodes, cfg.seed))
@@ -476,6 +467,30 @@ class _Trainer:
         write_json_atomic(self.run_dir / "report.json", report)
         self.eval_env.close()
         return TrainResult(self.run_dir, converged, int(model.num_timesteps), self.state["converged_at"], success, self.state["curve"], wall)
+
+
+def result_episodes(job: TrainingJob, policy, episodes: int, seed: int) -> list[Episode]:
+    """``episodes`` rollouts of ``policy`` from where it is judged, run as a plan runs it: its result set."""
+    env = job.make_env("record")
+    try:
+        return rollout(env, policy, episodes, seed=seed + RESULT_SEED_OFFSET)
+    finally:
+        env.close()
+
+
+def result_set_of(job: TrainingJob, results: list[Episode], seed: int) -> SampleSet:
+    """The result set of ``results``: each end state and features, whether it succeeded and where it started."""
+    return SampleSet(
+        "result",
+        job.option,
+        job.domain,
+        job.layout,
+        np.array([e.end_features for e in results]),
+        np.array([e.end_state for e in results]),
+        {"success": np.array([e.success for e in results], dtype=bool),
+         "start_features": np.array([e.start_features for e in results])},
+        seed,
+    )
 
 
 def probe_set(job: TrainingJob, policy, episodes: int, seed: int) -> SampleSet:

@@ -430,3 +430,26 @@ def test_grasp_lift_composable(domain):
         sim.set_state(s)
         assert sim.held and abs(sim.dpsi - round(sim.dpsi / math.pi) * math.pi) <= 0.12
         assert 0.03 <= sim.oz <= 0.06
+
+
+def test_a_task_that_asks_more_than_term_ends_where_a_plan_would(domain):
+    """A result method's task (TERM and more) is trained to reach TERM only where it wants: TERM without it ends the
+    episode as a failure, as a plan would stop the option there."""
+    from retread.domains.base import TERM_TOO_SOON, OptionTask
+    from retread.skills.samples import SampleSet
+
+    class Never(OptionTask):
+        def success(self, features):
+            return False
+
+    zoo = get_domain("kinematic").zoo_dir / "reach" / "result.npz"
+    if not zoo.exists():
+        pytest.skip("kinematic zoo not trained")
+    ends = SampleSet.load(zoo, kind="result")
+    at_term = StatePool(ends.states[ends.extras["success"]][:1])
+    for task, success, violation in ((None, True, None), (Never(domain.spec("reach")), False, TERM_TOO_SOON)):
+        env = domain.make_env("reach", start=at_term, task=task)
+        env.reset(seed=0)
+        _, _, terminated, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        assert terminated and info["is_success"] is success and info["violation"] == violation
+        env.close()

@@ -26,6 +26,9 @@ from retread.skills.option import TERM_BONUS, OptionSpec
 
 Stager = Callable[["Simulator", np.random.Generator], None]
 
+#: why an episode of a task that asks more than TERM ended: TERM held first, where a plan would have ended the option
+TERM_TOO_SOON = "term_too_soon"
+
 
 class Simulator(ABC):
     """One physics scene. Observations are the same for every option of a domain."""
@@ -193,7 +196,8 @@ class OptionEnv(gym.Env):
     """A Gymnasium env for one option of a domain.
 
     ``terminated`` is True on success (task success, normally TERM), on an
-    environment-constraint violation and on a maintenance violation;
+    environment-constraint violation, on a maintenance violation and, for a
+    task that asks more than TERM, on TERM without it (:data:`TERM_TOO_SOON`);
     ``truncated`` on the horizon. ``info`` carries ``is_success``,
     ``violation`` (None or a reason) and, at episode end, the start and end
     features/states that the training recorder turns into origin/result sets.
@@ -259,6 +263,9 @@ class OptionEnv(gym.Env):
         violation = None
         if violated:
             violation = violated[0]
+        elif not success and self.option_spec.holds("term", view):
+            # a task that asks more than TERM (a result method's): a plan ends the option here, so training does too
+            violation = TERM_TOO_SOON
         elif not success and not self.option_spec.holds("maintain", view):
             violation = "maintenance"
         success = success and violation is None

@@ -223,9 +223,10 @@ class PlanModel:
     plan's context from the same policies), and then the downstream's conditional is the pair's measured success over the upstream's (the pair's success stands for both
     when the upstream's estimate is below it, so the product is the measured pair's). The oracle cannot judge an
     adaptation fairly: a result method is trained to end where the downstream's competence model predicts success,
-    so that model rates its ends highly whether or not they are good (Kinova3 RM-Support carry: 96.8 % predicted,
-    60.0 % measured), and a downstream retrained from a retrained upstream's ends is predicted below the upstream's
-    repair alone and measured far above it (87.6 % against 91.5 %).
+    so that model rates its ends highly whether or not they are good (Kinova3 RM-Support-finetune carry made after
+    lift, its sets recorded where a plan stops it: 95.6 % predicted, 47.5 % measured), and a downstream retrained
+    from a retrained upstream's ends is predicted below the upstream's repair alone and measured far above it
+    (87.6 % against 91.5 %).
     """
 
     def __init__(self, library: Library, pairs: list[PairPrediction], seed: int = 0):

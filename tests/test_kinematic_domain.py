@@ -439,6 +439,8 @@ def test_a_task_that_asks_more_than_term_ends_where_a_plan_would(domain):
     from retread.skills.samples import SampleSet
 
     class Never(OptionTask):
+        asks_more_than_term = True
+
         def success(self, features):
             return False
 

@@ -32,7 +32,7 @@ RM_TOLERANCE = 0.01  # paper: success when the pose distance is at most 0.01
 
 
 class GoalPoseTask(OptionTask):
-    scale = RM_SCALE
+    scale, asks_more_than_term = RM_SCALE, True
 
     def __init__(self, spec: OptionSpec, pose: PoseFn, goal_pos: np.ndarray, goal_quat: np.ndarray,
                  rotation_weight: float = 1.0, tolerance: float = RM_TOLERANCE):
@@ -53,7 +53,7 @@ class GoalPoseTask(OptionTask):
 
 
 class SupportTask(OptionTask):
-    scale = RM_SCALE
+    scale, asks_more_than_term = RM_SCALE, True
 
     def __init__(self, spec: OptionSpec, pose: PoseFn, embed: Embedding, competence: CompetenceModel,
                  good_pos: np.ndarray, good_quat: np.ndarray, rotation_weight: float = 1.0, min_competence: float = 0.9):

@@ -162,6 +162,7 @@ class OptionTask:
     """
 
     scale = 1.0
+    asks_more_than_term = False  # True: success is TERM and more, so TERM alone ends an episode as a failure
 
     def __init__(self, spec: OptionSpec):
         self.spec = spec
@@ -263,7 +264,7 @@ class OptionEnv(gym.Env):
         violation = None
         if violated:
             violation = violated[0]
-        elif not success and self.option_spec.holds("term", view):
+        elif not success and self.task.asks_more_than_term and self.option_spec.holds("term", view):
             # a task that asks more than TERM (a result method's): a plan ends the option here, so training does too
             violation = TERM_TOO_SOON
         elif not success and not self.option_spec.holds("maintain", view):

@@ -684,7 +684,8 @@ def register_adapter(adapter: Adapter) -> None:
     ``adapter`` is an instance of an :class:`Adapter` subclass defined at the top level of a module: ``retrains``
     says which option of the pair it retrains (``"upstream"`` or ``"downstream"``), ``warm_starts`` whether it
     continues that option's policy, and :meth:`Adapter.job` returns the training job (its start distribution and
-    task; :class:`OriginAdapter` and :class:`SupportAdapter` are short examples). Its adaptations are cached in the
+    task; :class:`OriginAdapter` and :class:`SupportAdapter` are short examples; a task whose success asks more
+    than the option's TERM sets ``asks_more_than_term``, so that training ends where a plan would). Its adaptations are cached in the
     zoo like the built-in ones. Registering a name again replaces the adapter.
     """
     if not isinstance(adapter, Adapter):

@@ -151,3 +151,41 @@ def test_the_suffix_method_fine_tunes_the_upstream_against_the_rest_of_the_plan_
     assert adapter.variant("lift", "carry", None, context) != adapted.variant
     with pytest.raises(RetreadError, match="--then is for rm-suffix-finetune"):
         get_adapter("rm-support-finetune").adapt(library, "lift", "carry", 400, then=then, log=lambda _: None)
+
+
+class _Constant:
+    """A feasibility model that predicts the same F_k everywhere."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def predict(self, embedded):
+        return np.full(len(embedded), self.value)
+
+
+@needs_zoo
+def test_the_suffix_task_stops_at_term_as_a_plan_does_and_pays_in_proportion_to_f_k():
+    """Ending at TERM succeeds whatever F_k is there (no bar to clear first, no term-too-soon); the bonus it earns is
+    TERM_BONUS x F_k, so ending where the rest of the plan succeeds pays more."""
+    from retread.adaptation.tasks import SuffixBonusTask
+    from retread.domains.base import StatePool
+    from retread.skills.option import TERM_BONUS
+    from retread.skills.samples import SampleSet
+
+    domain = get_domain("kinematic")
+    ends = SampleSet.load(SHIPPED / "reach" / "result.npz", kind="result")
+    at_term = StatePool(ends.states[ends.extras["success"]][:1])
+    pos, quat = domain.start_pose("grasp", ends.view())
+    pose = lambda f: domain.start_pose("grasp", f)  # noqa: E731
+    rewards = []
+    for f_k in (0.2, 0.8):
+        task = SuffixBonusTask(domain.spec("reach"), pose, domain.oracle_embedding, _Constant(f_k), pos, quat)
+        assert not task.asks_more_than_term
+        env = domain.make_env("reach", start=at_term, task=task)
+        env.reset(seed=0)
+        _, reward, terminated, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        assert terminated and info["is_success"] and info["violation"] is None
+        assert task.success_bonus(domain.layout.view(info["features"])) == pytest.approx(TERM_BONUS * f_k)
+        rewards.append(reward)
+        env.close()
+    assert rewards[1] - rewards[0] == pytest.approx(TERM_BONUS * 0.6)

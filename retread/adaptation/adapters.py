@@ -42,7 +42,7 @@ import numpy as np
 
 from retread.adaptation.goals import GOALS
 from retread.adaptation.library import Library
-from retread.adaptation.tasks import GoalPoseTask, SupportTask
+from retread.adaptation.tasks import GoalPoseTask, SuffixBonusTask, SupportTask
 from retread.composability.feasibility import SuffixFeasibility
 from retread.composability.oracle import Oracle
 from retread.composability.sets import OptionRecord
@@ -98,8 +98,10 @@ def pair_options(upstream: str, downstream: str, upstream_variant: str | None = 
 Context = tuple[tuple[str, "str | None"], ...]
 # A start the downstream (or the rest of the plan) succeeds from at least this often is one to end in (result methods).
 SUPPORTED = 0.9
-# Suffix method: when F_k reaches SUPPORTED nowhere, the upstream aims for the best this share of the plan's starts.
-BEST_SHARE = 0.1
+# Suffix method: its bar is the F_k of the best this share of where the upstream now ends, and F_k must be at least
+# SUFFIX_GAIN higher there than the plan's rate, else ending elsewhere would not help.
+BEST_SHARE = 0.25
+SUFFIX_GAIN = 0.05
 # Chain rollouts that give a context's states: enough distinct starts to train from (Kinova3, reach → grasp →
 # lift → carry: 2 min, 234 carry ends). Kept with the run, not in the cache key: a change affects new runs only.
 CONTEXT_ROLLOUTS = 300
@@ -179,7 +181,7 @@ class PairToAdapt:
     pools: StartPools | None = None  # set by :meth:`Adapter.prepare` before anything is measured or trained
     then: Context | None = None
     # set by a method that plans ahead: F_k of the downstream and ``then``, the plan's downstream starts to end at, and
-    # the F_k an end needs
+    # its bar on the mean of success x F_k where the upstream ends
     suffix: "tuple[SuffixFeasibility, FeatureView, float] | None" = None
 
     @property
@@ -301,8 +303,8 @@ class Adapter(ABC):
     def job(self, pair: PairToAdapt) -> TrainingJob:
         """The training job that produces the adapted option."""
 
-    def success_bar(self, retrained: OptionRecord) -> float | None:
-        """The success rate its convergence is judged by, for the option it retrains (None: the option's YAML)."""
+    def success_bar(self, pair: PairToAdapt) -> float | None:
+        """The bar its convergence is judged by, once :meth:`prepare` has run (None: the retrained option's YAML)."""
         return None
 
     def describe(self) -> str:
@@ -343,8 +345,7 @@ class Adapter(ABC):
                            library.oracle(seed=seed), upstream_variant, context, then=then)
         check_adjacent(pair)
         retrained = self.retrained(upstream, downstream)
-        bar = self.success_bar(pair.upstream if self.retrains == "upstream" else pair.downstream)
-        config = option_config(domain, retrained, total_steps=budget, seed=seed, success_threshold=bar)
+        config = option_config(domain, retrained, total_steps=budget, seed=seed)
         minimum = int(config.algo_kwargs.get("learning_starts", 100)) + config.eval_every
         if budget < minimum:
             raise RetreadError(
@@ -364,6 +365,8 @@ class Adapter(ABC):
         run_dir = adaptation_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
             self.prepare(pair, run_dir, min(config.result_episodes, self.context_rollouts), log)
+            bar = self.success_bar(pair)
+            config.success_threshold = config.success_threshold if bar is None else bar
             before = self._pair_quality(pair, library, upstream, downstream, None, measure_episodes, seed)
             log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
             result = TrainResult.from_run(run_dir)
@@ -544,10 +547,10 @@ class ChainFinetuneAdapter(OriginFinetuneAdapter):
 
     name, in_context, context_rollouts = "chain-finetune", True, CHAIN_ROLLOUTS
 
-    def success_bar(self, retrained):
+    def success_bar(self, pair):
         # no higher than the option itself reaches from its own origin (the low end of its 95 % interval): Kinova3
         # place succeeds 97.9 % [96.8, 98.6] there, and a fine-tune that must beat its own option never converges
-        outcomes = retrained.result.extras["success"].astype(bool)
+        outcomes = pair.downstream.result.extras["success"].astype(bool)
         return min(CHAIN_SUCCESS, wilson_interval(int(outcomes.sum()), len(outcomes))[0])
 
     def prepare(self, pair, run_dir, episodes, log=print):
@@ -629,28 +632,39 @@ class SupportFinetuneAdapter(SupportAdapter):
 class SuffixFinetuneAdapter(SupportFinetuneAdapter):
     """RM-Suffix-finetune (ours): the upstream warm-started and fine-tuned to end where the rest of the plan succeeds."""
 
-    # RM-Support with the downstream's competence model replaced by suffix feasibility F_k, fitted on rollouts of the
-    # plan: the downstream and the options after it (``then``) judged by what they really do from where the upstream
-    # leaves them, in the plan's context (T-STAR's discriminator, Sequential Dexterity's backward fine-tuning).
+    # The suffix feasibility F_k of the downstream and the options after it (``then``) is fitted on rollouts of the
+    # plan, judged by what they really do from where the upstream leaves them (T-STAR's discriminator, Sequential
+    # Dexterity's backward fine-tuning). The upstream still stops at its TERM, as a plan stops it; succeeding there
+    # pays TERM_BONUS x F_k (:class:`SuffixBonusTask`). A bar on F_k instead (RM-Support's) was measured to fail:
+    # the Kinova3 grasp ended above F_lift >= 0.88 from 3 % of its starts, and never after 40k steps of training.
     name, plans_ahead = "rm-suffix-finetune", True
 
     def prepare(self, pair, run_dir, episodes, log=print):
         super().prepare(pair, run_dir, episodes, log)
         feasibility, starts = pair.suffix_feasibility(run_dir, episodes, log)
         scores = feasibility.predict(pair.domain.oracle_embedding(starts))
-        # the bar: SUPPORTED where the plan reaches it, else the best tenth of where the upstream ends now (a broken
-        # later pair caps the whole suffix; ending where it does best is still the upstream's share of the repair)
-        bar = min(SUPPORTED, float(np.quantile(scores, 1 - BEST_SHARE)))
-        if feasibility.rate >= bar < SUPPORTED:  # F_k is flat, and low
+        bar = float(np.quantile(scores, 1 - BEST_SHARE))
+        if bar < feasibility.rate + SUFFIX_GAIN:  # F_k is flat: no end is much better than another
             raise RetreadError(f"the rest of the plan succeeds about as often ({feasibility.rate:.0%}) from wherever "
                                f"{pair.upstream.name} leaves {pair.downstream.name}: ending elsewhere would not help; "
                                "repair a later pair first")
-        log(f"  {pair.upstream.name} is trained to end where F_{pair.downstream.name} >= {bar:.2f} "
-            f"({np.mean(scores >= bar):.0%} of the plan's starts of {pair.downstream.name})")
+        log(f"  {pair.upstream.name} is trained to end where F_{pair.downstream.name} is high: its bar, the mean of "
+            f"success x F_{pair.downstream.name} where it ends, is {bar:.2f} (now {feasibility.rate:.2f} in the plan)")
         pair.suffix = (feasibility, starts.layout.view(starts.array[scores >= bar]), bar)
 
+    def success_bar(self, pair):
+        return pair.suffix[2]
+
     def job(self, pair):
-        return self.support_job(pair, *pair.suffix)
+        feasibility, good, _ = pair.suffix
+        pos, quat = pair.domain.start_pose(pair.downstream.name, good)
+        pose = lambda f, _d=pair.domain, _o=pair.downstream.name: _d.start_pose(_o, f)  # noqa: E731
+        task = SuffixBonusTask(pair.upstream.spec, pose, pair.domain.oracle_embedding, feasibility, pos, quat)
+        warm_start = pair.library.entry(pair.upstream.name).path / "model.zip"
+        job = option_job(pair.domain, pair.upstream.name, task=task, warm_start=warm_start, start=pair.upstream_start)
+        layout = pair.domain.layout
+        job.score = lambda e: task.predicted(layout.view(e.end_features)) if e.success else 0.0
+        return job
 
 
 ADAPTERS: dict[str, Adapter] = {

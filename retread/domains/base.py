@@ -156,7 +156,7 @@ class OptionTask:
     """The option's own task: shaping toward its object/target, success = TERM (paper eq. 1).
 
     Reward per step: ``-scale * tanh(shaping_scale * d)^2 + progress_weight * (d_before - d)``,
-    plus TERM_BONUS on success. A step that breaks a constraint also pays the shaping of standing still
+    plus :meth:`success_bonus` (TERM_BONUS) on success. A step that breaks a constraint also pays the shaping of standing still
     where it is for the rest of the horizon: ending an episode that way is never better than carrying
     on, and near the goal the lost TERM bonus, not fear of a huge penalty, is what teaches care.
     """
@@ -172,10 +172,15 @@ class OptionTask:
     def distance(self, features) -> float:
         return float(self.spec.distance(features))
 
-    def reward(self, distance: float, previous_distance: float, success: bool, steps_forfeited: int = 0) -> float:
+    def reward(self, distance: float, previous_distance: float, bonus: float, steps_forfeited: int = 0) -> float:
+        """A step's reward; ``bonus`` is :meth:`success_bonus` on the step that succeeds, else 0."""
         shaped = -self.scale * math.tanh(self.shaping_scale * distance) ** 2
         progress = self.progress_weight * (previous_distance - distance)
-        return shaped * (1 + steps_forfeited) + progress + (TERM_BONUS if success else 0.0)
+        return shaped * (1 + steps_forfeited) + progress + bonus
+
+    def success_bonus(self, features) -> float:
+        """What succeeding in ``features`` is worth (paper eq. 1: TERM_BONUS wherever TERM holds)."""
+        return TERM_BONUS
 
     def success(self, features) -> bool:
         return bool(self.spec.term(features))
@@ -272,7 +277,7 @@ class OptionEnv(gym.Env):
         success = success and violation is None
         distance = self.task.distance(view)
         forfeited = max(0, self.horizon - self._t) if violation is not None else 0
-        reward = self.task.reward(distance, self._distance, success, forfeited)
+        reward = self.task.reward(distance, self._distance, self.task.success_bonus(view) if success else 0.0, forfeited)
         self._distance = distance
         terminated = success or violation is not None
         truncated = not terminated and self._t >= self.horizon

@@ -67,6 +67,9 @@ class TrainingJob:
     layout: FeatureLayout
     make_env: Callable[[str], object]
     warm_start: Path | None = None  # initialise the policy from this checkpoint (fine-tuning)
+    # what an evaluation episode is worth toward the convergence bar (None: 1 if it succeeded, else 0); a result
+    # method that grades where its option ends passes the grade, and its bar is then on the mean grade
+    score: Callable[[Episode], float] | None = None
 
 
 @dataclass
@@ -285,7 +288,8 @@ class _Trainer:
 
     # --- evaluation --------------------------------------------------------------
     def evaluate(self, model, episodes: int, seed: int) -> float:
-        return success_rate(rollout(self.eval_env, SB3Policy(model), episodes, seed))
+        played = rollout(self.eval_env, SB3Policy(model), episodes, seed)
+        return success_rate(played) if self.job.score is None else float(np.mean([self.job.score(e) for e in played]))
 
     def on_step(self, steps: int) -> bool:
         if self._bar is not None:
@@ -307,7 +311,8 @@ class _Trainer:
         self.state["last_eval"] = steps
         rate = self.evaluate(model, cfg.eval_episodes, seed=cfg.seed + 10_000 + steps)
         self.state["curve"].append([steps, rate])
-        self.log(f"[{self.job.option}] step {steps}: eval success {rate:.1%} over {cfg.eval_episodes} episodes")
+        self.log(f"[{self.job.option}] step {steps}: eval {'success' if self.job.score is None else 'score'} {rate:.1%} "
+                 f"over {cfg.eval_episodes} episodes")
         if rate > self.state["best_success"]:
             self.state["best_success"] = rate
             self.save_best(model, steps)

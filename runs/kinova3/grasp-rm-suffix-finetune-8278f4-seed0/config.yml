@@ -24,6 +24,6 @@ probe_episodes: 500
 result_episodes: 1000
 reward_scale: 1.0
 seed: 0
-success_threshold: 0.95
+success_threshold: 0.7647058823529411
 torch_threads: 1
-total_steps: 60000
+total_steps: 80000

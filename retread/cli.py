@@ -299,6 +299,8 @@ def adapt_cmd(
     seed: int = typer.Option(0),
     upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from (origin methods), "
                                                               "by its name or its id (`retread zoo list`)"),
+    downstream_variant: Optional[str] = typer.Option(None, help="the adapted downstream entry the plan runs (rm-suffix-finetune), "
+                                                                "by its name or its id"),
     after: Optional[str] = typer.Option(None, help="the plan context: the options (or adapted entries, by name or id) run before UPSTREAM in the plan, "
                                                    "comma-separated, e.g. reach,grasp,lift: the adapter trains from where "
                                                    "the plan really leaves them"),
@@ -318,7 +320,7 @@ def adapt_cmd(
     rest = parse_context(library, then, "--then") if then else None
     result = adapter.adapt(library, upstream, downstream, budget, seed=seed, upstream_variant=upstream_variant,
                            context=context, measure_episodes=measure_episodes, force=force, progress=sys.stdout.isatty(),
-                           then=rest)
+                           then=rest, downstream_variant=downstream_variant)
     state = "converged" if result.converged else "NOT converged (kept as partial, never used as converged)"
     console.print(f"{result.variant} (id {result.entry.id}): {state}, {result.samples} samples{' (cached)' if result.cached else ''}")
     for when in ("before", "after"):

@@ -302,7 +302,8 @@ def repairs_section(library: Library) -> list[str]:
             *([MEASURED_BEFORE[library.domain.name], ""] if library.domain.name in MEASURED_BEFORE else []),
             *table(["pair", "method", "retrains", "samples", "converged", "budget", "measured before", "measured after",
                     "predicted after", "samples vs Origin", "command"], rows),
-            "Eval success at each check:", "", *curves, ""]
+            "Eval success at each check (rm-suffix-finetune: its score, the mean of success x F_k where it ends):", "",
+            *curves, ""]
 
 
 def reuse_section(library: Library) -> list[str]:
@@ -360,7 +361,8 @@ def unfinished_section(library: Library) -> list[str]:
         return []
     return ["### Runs not finished", "",
             "Committed checkpoints (`runs/<domain>/<run>/checkpoint/state.json`) of runs that have not converged or used "
-            "their budget yet; the command that started one resumes it (a larger `--budget` or `--steps` continues it).", "",
+            "their budget yet; the command that started one resumes it (a larger `--budget` or `--steps` continues it). "
+            "An rm-suffix-finetune run's checks are its score, the mean of success x F_k where it ends.", "",
             *table(["run", "steps so far", "eval success at each check", "best"], rows)]
 
 

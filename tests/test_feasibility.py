@@ -189,3 +189,24 @@ def test_the_suffix_task_stops_at_term_as_a_plan_does_and_pays_in_proportion_to_
         rewards.append(reward)
         env.close()
     assert rewards[1] - rewards[0] == pytest.approx(TERM_BONUS * 0.6)
+
+
+@needs_zoo
+def test_the_suffix_method_is_trained_against_the_adapted_downstream_the_plan_runs(library):
+    """With ``downstream_variant`` the rest of the plan starts with that entry: its name, its parents, its rollouts and
+    its command say so; a method trained against the downstream's own recorded sets refuses one."""
+    carry = get_adapter("origin-finetune").adapt(library, "lift", "carry", 400, measure_episodes=3, log=lambda _: None).variant
+    adapter, then = get_adapter("rm-suffix-finetune"), (("place", None),)
+    against = adapter.adapt(library, "lift", "carry", 400, then=then, downstream_variant=carry, measure_episodes=3,
+                            log=lambda _: None)
+    assert against.variant == f"lift__rm-suffix-finetune__lift-{carry}-place" and against.downstream_variant == carry
+    manifest = against.entry.manifest
+    assert manifest["downstream_variant"] == carry and f"--downstream-variant {carry}" in manifest["command"]
+    assert manifest["parents"]["carry"] == library.entry("carry", carry).manifest["files"]["model.zip"]
+    with np.load(adaptation_run_dir(library.domain, against.variant, 0) / "suffix_rollouts.npz") as saved:
+        assert saved["made_from"][1] == manifest["parents"]["carry"]
+    assert adapter.cached(library, "lift", "carry", None, None, then, carry) is not None
+    assert adapter.cached(library, "lift", "carry", None, None, then) is None  # against the zoo's own carry: another
+    assert adapter.variant("lift", "carry", None, None, then) != against.variant
+    with pytest.raises(RetreadError, match="--downstream-variant"):
+        get_adapter("rm-support-finetune").adapt(library, "lift", "carry", 400, downstream_variant=carry, log=lambda _: None)

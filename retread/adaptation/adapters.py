@@ -11,8 +11,9 @@
 - ``rm-density``      (paper) ... at the O_j sample with the most neighbours
 - ``rm-support``      (ours)  new o_i trained to end anywhere o_j's competence model predicts success
 - ``rm-support-finetune`` (ours) the same, warm-started from o_i's own policy
-- ``rm-suffix-finetune`` (ours) o_i warm-started, trained to end where the rest of the plan (o_j and the options
-                            after it, ``then``) succeeds, as measured by rollouts of the plan (:mod:`feasibility`)
+- ``rm-suffix-finetune`` (ours) o_i warm-started, still stopped at its TERM, paid there in proportion to how often
+                            the rest of the plan (o_j and the options after it, ``then``) succeeds from where it
+                            ends, as rollouts of the plan measure it (F_k, :mod:`feasibility`)
 
 The adapted option is stored in the zoo like an independent one, with a
 manifest naming method, pair, budget, samples and parent hashes; asking again
@@ -77,20 +78,22 @@ class Adaptation:
     upstream_variant: str | None = None  # the adapted upstream this pair chains from, if any
     context: "Context | None" = None  # the options run before the upstream, as (option, variant)
     then: "Context | None" = None  # the options run after the downstream (methods that plan ahead)
+    downstream_variant: str | None = None  # the adapted downstream the plan runs, if any (methods that plan ahead)
 
     def pair_options(self) -> tuple[tuple[str, str | None], tuple[str, str | None]]:
         """The repaired pair as (option, zoo variant) for upstream and downstream, as :func:`measure_pair` takes it."""
-        return pair_options(self.upstream, self.downstream, self.upstream_variant, self.retrained, self.variant)
+        return pair_options(self.upstream, self.downstream, self.upstream_variant, self.retrained, self.variant,
+                            self.downstream_variant)
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k != "entry"} | {"path": str(self.entry.path)}
 
 
 def pair_options(upstream: str, downstream: str, upstream_variant: str | None = None,
-                 retrained: str | None = None, variant: str | None = None):
+                 retrained: str | None = None, variant: str | None = None, downstream_variant: str | None = None):
     """(option, variant) of both sides of a pair, with ``variant`` in place of whichever side was ``retrained``."""
     up_variant = variant if retrained == upstream else upstream_variant
-    down_variant = variant if retrained == downstream else None
+    down_variant = variant if retrained == downstream else downstream_variant
     return (upstream, up_variant), (downstream, down_variant)
 
 
@@ -98,8 +101,8 @@ def pair_options(upstream: str, downstream: str, upstream_variant: str | None = 
 Context = tuple[tuple[str, "str | None"], ...]
 # A start the downstream (or the rest of the plan) succeeds from at least this often is one to end in (result methods).
 SUPPORTED = 0.9
-# Suffix method: its bar is the F_k of the best this share of where the upstream now ends, and F_k must be at least
-# SUFFIX_GAIN higher there than the plan's rate, else ending elsewhere would not help.
+# Suffix method: its bar is the F_k of the best this share of where the upstream now ends (at most SUPPORTED), and
+# F_k must be at least SUFFIX_GAIN higher there than the plan's rate, else ending elsewhere would not help.
 BEST_SHARE = 0.25
 SUFFIX_GAIN = 0.05
 # Chain rollouts that give a context's states: enough distinct starts to train from (Kinova3, reach → grasp →
@@ -180,6 +183,7 @@ class PairToAdapt:
     context: Context | None = None
     pools: StartPools | None = None  # set by :meth:`Adapter.prepare` before anything is measured or trained
     then: Context | None = None
+    downstream_variant: str | None = None  # the adapted downstream the plan runs (methods that plan ahead)
     # set by a method that plans ahead: F_k of the downstream and ``then``, the plan's downstream starts to end at, and
     # its bar on the mean of success x F_k where the upstream ends
     suffix: "tuple[SuffixFeasibility, FeatureView, float] | None" = None
@@ -237,8 +241,8 @@ class PairToAdapt:
         it then succeeds; with nothing after the downstream, its own recorded episodes too (they sample the same
         function, over its whole origin set). The runs are kept with the run (``suffix_rollouts.npz``, with the
         policies' hashes) so that a resume fits the same F_k."""
-        chain = [*(self.context or ()), (self.upstream.name, self.upstream_variant), (self.downstream.name, None),
-                 *(self.then or ())]
+        chain = [*(self.context or ()), (self.upstream.name, self.upstream_variant),
+                 (self.downstream.name, self.downstream_variant), *(self.then or ())]
         made_from = self.made_from(chain)
         file = run_dir / "suffix_rollouts.npz"
         saved = saved_rollouts(file, made_from, log)
@@ -315,34 +319,44 @@ class Adapter(ABC):
         pair.pools = pair.start_pools(run_dir, self.retrains, episodes, log)
 
     def variant(self, upstream: str, downstream: str, upstream_variant: str | None = None,
-                context: Context | None = None, then: Context | None = None) -> str:
+                context: Context | None = None, then: Context | None = None, downstream_variant: str | None = None) -> str:
         chain = f"{context_label(context)}-" if context else ""
         rest = f"-{context_label(then)}" if then else ""
-        return f"{self.retrained(upstream, downstream)}__{self.name}__{chain}{upstream_variant or upstream}-{downstream}{rest}"
+        return (f"{self.retrained(upstream, downstream)}__{self.name}__{chain}{upstream_variant or upstream}-"
+                f"{downstream_variant or downstream}{rest}")
 
-    def check_chain(self, upstream_variant: str | None, then: Context | None = None) -> None:
+    def check_chain(self, upstream_variant: str | None, then: Context | None = None,
+                    downstream_variant: str | None = None) -> None:
         if upstream_variant is not None and self.retrains == "upstream":
             raise RetreadError(f"{self.name} retrains the upstream option itself; it cannot start from the adapted "
                                f"{upstream_variant!r}; pass the options before it with --after instead")
         if then and not self.plans_ahead:
             ahead = ", ".join(a.name for a in ADAPTERS.values() if a.plans_ahead)
             raise RetreadError(f"{self.name} is trained against the downstream alone; --then is for {ahead}")
+        if downstream_variant is not None and not self.plans_ahead:
+            ahead = ", ".join(a.name for a in ADAPTERS.values() if a.plans_ahead)
+            raise RetreadError(f"{self.name} is trained against the downstream's own recorded sets; --downstream-variant "
+                               f"(the adapted downstream a plan runs) is for {ahead}")
 
     @validated
     def adapt(self, library: Library, upstream: str, downstream: str, budget: int, *, seed: int = 0,
               upstream_variant: str | None = None, context: Context | None = None,
               measure_episodes: int = DEFAULT_MEASURE_EPISODES,
-              force: bool = False, log=print, progress: bool = False, then: Context | None = None) -> Adaptation:
+              force: bool = False, log=print, progress: bool = False, then: Context | None = None,
+              downstream_variant: str | None = None) -> Adaptation:
         """Adapt the pair; ``upstream_variant`` is an adapted upstream to chain from (downstream methods),
-        ``context`` the options run before the upstream in the plan, ``then`` those run after the downstream (methods
-        that plan ahead); ``force`` publishes even a run that measures below the zoo entry it replaces."""
+        ``context`` the options run before the upstream in the plan, ``then`` those run after the downstream and
+        ``downstream_variant`` the adapted downstream the plan runs (methods that plan ahead); ``force`` publishes
+        even a run that measures below the zoo entry it replaces."""
         domain = library.domain
         # an id anywhere: the long name, which names, caches and manifests are keyed by
-        upstream_variant = library.variant_name(upstream_variant)
+        upstream_variant, downstream_variant = library.variant_name(upstream_variant), library.variant_name(downstream_variant)
         context, then = (tuple((o, library.variant_name(v)) for o, v in c) if c else None for c in (context, then))
-        self.check_chain(upstream_variant, then)
-        pair = PairToAdapt(library, library.record(upstream, upstream_variant), library.record(downstream), seed,
-                           library.oracle(seed=seed), upstream_variant, context, then=then)
+        self.check_chain(upstream_variant, then, downstream_variant)
+        pair = PairToAdapt(library, library.record(upstream, upstream_variant), library.record(downstream, downstream_variant),
+                           seed, library.oracle(seed=seed), upstream_variant, context, then=then,
+                           downstream_variant=downstream_variant)
+        ahead = (then, downstream_variant)
         check_adjacent(pair)
         retrained = self.retrained(upstream, downstream)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)
@@ -352,8 +366,8 @@ class Adapter(ABC):
                 f"a budget of {budget} steps cannot converge: training first collects {config.algo_kwargs.get('learning_starts', 100)} "
                 f"random steps and evaluates every {config.eval_every}; use --budget {minimum} or more"
             )
-        variant = self.variant(upstream, downstream, upstream_variant, context, then)
-        cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context, then)
+        variant = self.variant(upstream, downstream, upstream_variant, context, *ahead)
+        cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context, *ahead)
         if cached is not None:
             m = cached.manifest
             # measured success is the manifest's; the prediction is today's oracle's (the one recorded may predate it)
@@ -361,7 +375,8 @@ class Adapter(ABC):
                              for when, v in (("before", None), ("after", variant)))
             return Adaptation(self.name, upstream, downstream, m["option"], variant, m["steps"], m["converged"], m["curve"],
                               before, after, cached, cached=True, note="reused from the zoo",
-                              upstream_variant=upstream_variant, context=context, then=then)
+                              upstream_variant=upstream_variant, context=context, then=then,
+                              downstream_variant=downstream_variant)
         run_dir = adaptation_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
             self.prepare(pair, run_dir, min(config.result_episodes, self.context_rollouts), log)
@@ -375,9 +390,9 @@ class Adapter(ABC):
             entry = publish(run_dir, adapted_dir(library.root, variant, result.converged), {
                 "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
                 "upstream_variant": upstream_variant, "context": [list(c) for c in context] if context else None,
-                "then": [list(c) for c in then] if then else None, "budget": budget,
-                "parents": self.parents(library, upstream, downstream, upstream_variant, context, then),
-                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context, then),
+                "then": [list(c) for c in then] if then else None, "downstream_variant": downstream_variant,
+                "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant, context, *ahead),
+                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context, *ahead),
             }, force=force)
             earlier = adapted_dir(library.root, variant, not result.converged)  # published there before this resume
             if earlier.exists():
@@ -388,56 +403,63 @@ class Adapter(ABC):
         note = "" if result.converged else "did not converge within the budget: kept as a partial policy, marked converged=false, never used as converged"
         return Adaptation(self.name, upstream, downstream, retrained, variant, result.steps, result.converged,
                           result.curve, before, after, entry, note=note, upstream_variant=upstream_variant, context=context,
-                          then=then)
+                          then=then, downstream_variant=downstream_variant)
 
     def retrained(self, upstream: str, downstream: str) -> str:
         return upstream if self.retrains == "upstream" else downstream
 
     def command(self, library: Library, upstream: str, downstream: str, budget: int, seed: int = 0,
-                upstream_variant: str | None = None, context: Context | None = None, then: Context | None = None) -> str:
+                upstream_variant: str | None = None, context: Context | None = None, then: Context | None = None,
+                downstream_variant: str | None = None) -> str:
         """The ``retread adapt`` command that makes (or resumes) this adaptation."""
         return (f"retread adapt {upstream} {downstream} --method {self.name} --budget {budget} --seed {seed} "
                 f"--domain {library.domain.name}" + (f" --upstream-variant {upstream_variant}" if upstream_variant else "")
+                + (f" --downstream-variant {downstream_variant}" if downstream_variant else "")
                 + (f" --after {','.join(context_names(context))}" if context else "")
                 + (f" --then {','.join(context_names(then))}" if then else ""))
 
     @staticmethod
     def parents(library: Library, upstream: str, downstream: str, upstream_variant: str | None,
-                context: Context | None = None, then: Context | None = None) -> dict:
+                context: Context | None = None, then: Context | None = None, downstream_variant: str | None = None) -> dict:
         """SHA-256 of the policies an adaptation is made from (the pair, the context's and those run after it): a
         cached one counts only for these. Keyed by option; an option the plan runs twice is keyed by its position too."""
         hashes = {}
-        chain = [*(context or ()), (upstream, upstream_variant), (downstream, None), *(then or ())]
+        chain = [*(context or ()), (upstream, upstream_variant), (downstream, downstream_variant), *(then or ())]
         for position, (option, variant) in enumerate(chain):
             hashes[option if option not in hashes else f"{option}@{position}"] = \
                 library.entry(option, variant).manifest["files"]["model.zip"]
         return hashes
 
     def cached(self, library: Library, upstream: str, downstream: str, upstream_variant: str | None = None,
-               context: Context | None = None, then: Context | None = None) -> ZooEntry | None:
+               context: Context | None = None, then: Context | None = None,
+               downstream_variant: str | None = None) -> ZooEntry | None:
         """This pair's adaptation in the zoo, if it was made from the zoo's current parents and measured."""
-        variant = self.variant(upstream, downstream, upstream_variant, context, then)
+        variant = self.variant(upstream, downstream, upstream_variant, context, then, downstream_variant)
         retrained = self.retrained(upstream, downstream)
-        needed = [(retrained, variant), (upstream, upstream_variant), *(context or ()), *(then or ())]
+        needed = [(retrained, variant), (upstream, upstream_variant), (downstream, downstream_variant), *(context or ()),
+                  *(then or ())]
         if not all(library.has(option, v) for option, v in needed):
             return None
         entry = library.entry(retrained, variant)
         m = entry.manifest
-        if m.get("parents") != self.parents(library, upstream, downstream, upstream_variant, context, then) or "after" not in m:
+        if (m.get("parents") != self.parents(library, upstream, downstream, upstream_variant, context, then, downstream_variant)
+                or "after" not in m):
             return None  # made from other parents, or interrupted before it was measured
         return entry
 
     def reusable(self, library: Library, upstream: str, downstream: str, upstream_variant: str | None,
-                 budget: int, context: Context | None = None, then: Context | None = None) -> ZooEntry | None:
+                 budget: int, context: Context | None = None, then: Context | None = None,
+                 downstream_variant: str | None = None) -> ZooEntry | None:
         """The cached adaptation :meth:`adapt` returns without training: converged, or failed within ``budget``."""
-        entry = self.cached(library, upstream, downstream, upstream_variant, context, then)
+        entry = self.cached(library, upstream, downstream, upstream_variant, context, then, downstream_variant)
         return entry if entry is not None and final(entry, budget) else None
 
     def _pair_quality(self, pair: PairToAdapt, library: Library, upstream: str, downstream: str, variant: str | None,
                       episodes: int | None, seed: int) -> dict:
         """Predicted (and, unless ``episodes`` is None, measured) success of the pair, as the plan runs it."""
         (_, up_variant), (_, down_variant) = pair_options(upstream, downstream, pair.upstream_variant,
-                                                          self.retrained(upstream, downstream) if variant else None, variant)
+                                                          self.retrained(upstream, downstream) if variant else None, variant,
+                                                          pair.downstream_variant)
         up_record, down_record = library.record(upstream, up_variant), library.record(downstream, down_variant)
         predicted = pair.oracle.pair(up_record, down_record)
         quality = {"predicted": predicted.predicted_success, "verdict": predicted.verdict}
@@ -643,8 +665,8 @@ class SuffixFinetuneAdapter(SupportFinetuneAdapter):
         super().prepare(pair, run_dir, episodes, log)
         feasibility, starts = pair.suffix_feasibility(run_dir, episodes, log)
         scores = feasibility.predict(pair.domain.oracle_embedding(starts))
-        bar = float(np.quantile(scores, 1 - BEST_SHARE))
-        if bar < feasibility.rate + SUFFIX_GAIN:  # F_k is flat: no end is much better than another
+        bar = min(SUPPORTED, float(np.quantile(scores, 1 - BEST_SHARE)))
+        if bar < min(SUPPORTED, feasibility.rate + SUFFIX_GAIN):  # F_k is flat, and low: no end is much better
             raise RetreadError(f"the rest of the plan succeeds about as often ({feasibility.rate:.0%}) from wherever "
                                f"{pair.upstream.name} leaves {pair.downstream.name}: ending elsewhere would not help; "
                                "repair a later pair first")

@@ -68,27 +68,28 @@ def chain_of(adapter: Adapter, upstream_variant: str | None, context: Context | 
 
 
 def cached_in_plan(library: Library, adapter: Adapter, pair: PairPrediction, upstream_variant: str | None,
-                   context: Context | None, budget: int | None, then: Context | None = None
-                   ) -> tuple[ZooEntry | None, Context | None]:
+                   context: Context | None, budget: int | None, then: Context | None = None,
+                   downstream_variant: str | None = None) -> tuple[ZooEntry | None, Context | None]:
     """The zoo's final adaptation of this pair for the plan (None: train or resume one), and the context it was
-    (or is to be) made in; ``then``: the options after the pair it was made against (methods that plan ahead).
+    (or is to be) made in; ``then`` and ``downstream_variant``: the options after the pair and the adapted downstream
+    it was made against (methods that plan ahead).
 
     In order: converged in context, the whole context first, then its shorter tails; converged without one, only
     while the upstream is not already adapted (an upstream trained from its own origin would undo the previous
     pair's repair); failed in the whole context within ``budget``."""
     up_variant, chain = chain_of(adapter, upstream_variant, context)
     if adapter.in_context:  # made from starts the plan produces, or not at all
-        entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain, then)
+        entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain, then, downstream_variant)
         return (entry if entry is not None and final(entry, budget) else None), chain
     for tail in context_suffixes(chain):
-        entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, tail, then)
+        entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, tail, then, downstream_variant)
         if entry is not None and entry.manifest["converged"]:
             return entry, tail
     if chain is not None and upstream_variant is None:
-        without = adapter.cached(library, pair.upstream, pair.downstream, up_variant, None, then)
+        without = adapter.cached(library, pair.upstream, pair.downstream, up_variant, None, then, downstream_variant)
         if without is not None and without.manifest["converged"]:
             return without, None
-    entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain, then)
+    entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, chain, then, downstream_variant)
     return (entry if entry is not None and final(entry, budget) else None), chain
 
 
@@ -124,21 +125,23 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
             continue
         upstream_variant = out.variants.get(pair.upstream)
         context = plan_context(pairs, position, out.variants)
-        then = plan_rest(pairs, position, out.variants) if adapter.plans_ahead else None
+        ahead = (plan_rest(pairs, position, out.variants), out.variants.get(pair.downstream)) if adapter.plans_ahead \
+            else (None, None)
         why = f"{method}: chosen by the caller"
         up_variant, chain = chain_of(adapter, upstream_variant, context)
         # an upstream retrained from the context's ends supersedes an earlier adaptation of it: it starts there too
-        entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget, then)
+        entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget, *ahead)
         if entry is not None and made_in != chain:
             why += context_note(made_in, chain)
             chain = made_in  # reuse the zoo's converged adaptation made in less of the context rather than train another
-        if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain, then) is None:
-            out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain, then))
+        if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain, *ahead) is None:
+            out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain, *ahead))
             out.variants[adapter.retrained(pair.upstream, pair.downstream)] = adapter.variant(
-                pair.upstream, pair.downstream, up_variant, chain, then)
+                pair.upstream, pair.downstream, up_variant, chain, *ahead)
             continue
         adaptation = adapter.adapt(library, pair.upstream, pair.downstream, budget, seed=seed, upstream_variant=up_variant,
-                                   context=chain, measure_episodes=measure_episodes, log=log, then=then)
+                                   context=chain, measure_episodes=measure_episodes, log=log, then=ahead[0],
+                                   downstream_variant=ahead[1])
         out.adaptations.append(adaptation)
         if adaptation.converged:
             out.variants[adaptation.retrained] = adaptation.variant
@@ -197,6 +200,7 @@ class Candidate:
     cost_why: str
     steps: list[StepEstimate]
     base: dict[str, str]  # the plan's variants it is applied to
+    downstream_variant: str | None = None  # the adapted downstream it was (or is to be) made against (plans ahead)
 
     @property
     def cached(self) -> bool:
@@ -289,7 +293,8 @@ class PlanModel:
                 continue
             chained_from = m.get("upstream_variant") if adapter.retrains == "downstream" else None
             if chained_from == upstream_variant and adapter.cached(self.library, pair.upstream, pair.downstream,
-                                                                   chained_from, context, as_context(m.get("then"))):
+                                                                   chained_from, context, as_context(m.get("then")),
+                                                                   m.get("downstream_variant")):
                 return measured, f"measured {measured['rate']:.1%} as a pair in the plan's context, before {m['name']}"
         return {}, ""
 
@@ -342,9 +347,11 @@ class PlanModel:
             return False
         if adapter.retrains == "downstream" and m.get("upstream_variant") != variants.get(upstream):
             return False
-        if adapter.plans_ahead and then != plan_rest(self.pairs, position, variants):
-            return False  # made against options the plan no longer runs after the pair
-        return adapter.cached(self.library, upstream, downstream, m.get("upstream_variant"), made_in, then) is not None
+        if adapter.plans_ahead and (then, m.get("downstream_variant")) != (plan_rest(self.pairs, position, variants),
+                                                                           variants.get(downstream)):
+            return False  # made against options the plan no longer runs from the pair's downstream on
+        return adapter.cached(self.library, upstream, downstream, m.get("upstream_variant"), made_in, then,
+                              m.get("downstream_variant")) is not None
 
 
 def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, train: bool) -> list[Candidate]:
@@ -355,18 +362,20 @@ def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, tra
         context = plan_context(model.pairs, position, variants)
         for adapter in ADAPTERS.values():
             up_variant = variants.get(pair.upstream) if adapter.retrains == "downstream" else None
-            then = plan_rest(model.pairs, position, variants) if adapter.plans_ahead else None
+            then, down_variant = ((plan_rest(model.pairs, position, variants), variants.get(pair.downstream))
+                                  if adapter.plans_ahead else (None, None))
             made = [context] if adapter.in_context else [*context_suffixes(context), None]
             for made_in in made:
-                entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, made_in, then)
+                entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, made_in, then, down_variant)
                 if entry is None or not entry.manifest["converged"]:
                     continue
                 trial = model.valid(variants | {entry.option: entry.name})
                 if trial.get(entry.option) == entry.name:
                     out.append(Candidate(adapter, pair, position, up_variant, made_in, then, entry.name, 0, "in the zoo",
-                                         model.steps(trial), variants))
-            name = adapter.variant(pair.upstream, pair.downstream, up_variant, context, then)
-            if not train or adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget_left, context, then):
+                                         model.steps(trial), variants, down_variant))
+            name = adapter.variant(pair.upstream, pair.downstream, up_variant, context, then, down_variant)
+            if not train or adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget_left, context, then,
+                                             down_variant):
                 continue  # cached already (above), or failed within this budget: a larger --budget resumes it
             cost, cost_why = estimated_cost(library, adapter, pair)
             if cost > budget_left:
@@ -375,7 +384,8 @@ def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, tra
             for k, option in ((position, pair.upstream), (position + 1, pair.downstream)):
                 if k == position + 1 or adapter.retrains == "upstream":  # a repaired pair: both at their own success
                     steps[k] = StepEstimate(option, model.record(option, None).own_success(), "its own success, once repaired")
-            out.append(Candidate(adapter, pair, position, up_variant, context, then, name, cost, cost_why, steps, variants))
+            out.append(Candidate(adapter, pair, position, up_variant, context, then, name, cost, cost_why, steps, variants,
+                                 down_variant))
     return out
 
 
@@ -451,7 +461,7 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
         run_budget = library.entry(best.retrained, best.variant).manifest["budget"] if best.cached else budget - spent
         adaptation = best.adapter.adapt(library, best.pair.upstream, best.pair.downstream, run_budget, seed=seed,
                                         upstream_variant=best.upstream_variant, context=best.context, then=best.then,
-                                        measure_episodes=measure_episodes, log=log)
+                                        downstream_variant=best.downstream_variant, measure_episodes=measure_episodes, log=log)
         out.adaptations.append(adaptation)
         if not adaptation.cached:
             spent += adaptation.samples
@@ -490,7 +500,7 @@ def _stop_reason(model: PlanModel, variants: dict[str, str], now: float, target:
     # twice the estimate: a warm start's share is a guess until the zoo has measured one
     command = nxt.adapter.command(model.library, nxt.pair.upstream, nxt.pair.downstream,
                                   max(int(2 * nxt.cost), MIN_SUGGESTED_BUDGET), seed, nxt.upstream_variant, nxt.context,
-                                  nxt.then)
+                                  nxt.then, nxt.downstream_variant)
     if not variants:
         out.missing.append(command)
     return f"{said}: the zoo has no more repairs that raise it; the next to train is `{command}` ({describe_candidate(nxt, now)})"

@@ -16,7 +16,7 @@ from rich.console import Console
 from rich.table import Table
 from typer.core import TyperCommand
 
-from retread.errors import RetreadError, validated
+from retread.errors import RetreadError, choose, validated
 from retread.defaults import (
     DEFAULT_ADAPTATION_BUDGET,
     DEFAULT_DOMAIN,
@@ -233,6 +233,41 @@ def repair_cmd(
     console.print(f"samples: {used} in the repairs the plan uses, {trained} trained now")
 
 
+@app.command("measure-plan", cls=RegistryHelp)
+@validated
+def measure_plan_cmd(
+    task: str = typer.Argument(DEFAULT_TASK),
+    domain: Optional[str] = TaskDomainOpt,
+    variants: Optional[str] = typer.Option(None, help="the adapted entries the plan runs, option=entry (name or id), "
+                                                      "comma-separated; the zoo's own options elsewhere"),
+    episodes: int = typer.Option(200),
+    seed: int = typer.Option(0),
+):
+    """Measure TASK's plan as a whole (first pass, no replanning) and keep it in the zoo's plans.json: `repair` and
+    `run --method auto` then prefer a plan measured higher over their predicted choice, when that one is measured too."""
+    from retread.adaptation.library import Library
+    from retread.adaptation.plans import PlanLedger, measure_plan
+    from retread.planning.predict import predict
+
+    plan = predict(task, domain, seed=seed)
+    library = Library.of(plan.domain)
+    options = [plan.pairs[0].upstream, *(p.downstream for p in plan.pairs)]
+    chosen = {}
+    for item in (variants.split(",") if variants else []):
+        option, _, entry = item.partition("=")
+        choose("option of the plan", option.strip(), options)
+        if not entry.strip():
+            raise RetreadError(f"--variants {item!r}: name the entry, as option=entry (e.g. grasp=grasp-rm-centroid-1a2b3c)")
+        chosen[option.strip()] = library.variant_name(entry.strip())
+        library.entry(option.strip(), chosen[option.strip()])  # an unknown entry fails here, before any rollout
+    measured = measure_plan(library, options, chosen, episodes, seed)
+    command = (f"retread measure-plan {task} --domain {library.domain.name}"
+               + (f" --variants {','.join(f'{o}={v}' for o, v in chosen.items())}" if chosen else "")
+               + f" --episodes {episodes} --seed {seed}")
+    PlanLedger(library).record(options, chosen, measured, seed, command)
+    console.print(f"{' → '.join(f'{o}[{chosen[o]}]' if o in chosen else o for o in options)}: first pass {_interval(measured)}")
+
+
 @app.command("train", cls=RegistryHelp)
 @validated
 def train_cmd(
@@ -250,7 +285,6 @@ def train_cmd(
     """Train OPTION independently from its own origin sampler until it converges."""
     from retread.domains import get_domain
     from retread.domains.training import train_independent
-    from retread.errors import choose
 
     dom = get_domain(domain)
     choose("option", option, dom.option_names)

@@ -25,6 +25,9 @@ needs_zoo = pytest.mark.skipif(not (KINEMATIC_ZOO / "place" / "manifest.json").e
         (["run", "pick_place", "--method", "orgin"], "did you mean"),
         (["train", "rech"], "did you mean 'reach'"),
         (["probe", "plac", "--domain", "kinematic"], "did you mean 'place'"),
+        (["measure-plan", "--domain", "kinematic", "--variants", "grsp=x"], "did you mean 'grasp'"),
+        (["measure-plan", "--domain", "kinematic", "--variants", "grasp"], "name the entry, as option=entry"),
+        (["measure-plan", "--domain", "kinematic", "--episodes", "0"], "--episodes must be a whole number"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, fragment, capsys):

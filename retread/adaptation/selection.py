@@ -25,6 +25,7 @@ import numpy as np
 from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context, as_context, context_path,
                                          context_suffixes, final, get_adapter)
 from retread.adaptation.library import Library
+from retread.adaptation.plans import PlanLedger
 from retread.composability.oracle import PairPrediction
 from retread.defaults import DEFAULT_REPAIR_BUDGET, DEFAULT_TARGET
 from retread.errors import RetreadError, choose
@@ -479,9 +480,30 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
     else:
         out.reasons.append(f"predicted task success {now:.1%} reaches the target {target:.0%}"
                            + (f" ({spent} samples trained)" if spent else ""))
-    out.variants = variants
-    out.estimates = list(zip(model.steps({}), model.steps(variants)))
+    out.variants = measured_choice(model, variants, out.reasons)
+    out.estimates = list(zip(model.steps({}), model.steps(out.variants)))
     return out
+
+
+def measured_choice(model: PlanModel, variants: dict[str, str], reasons: list[str]) -> dict[str, str]:
+    """``variants``, the predicted choice, unless the zoo measured it as a whole plan (:mod:`.plans`) and measured
+    another plan it could run higher: a measured plan beats a predicted one only against a measured one."""
+    ledger = PlanLedger(model.library)
+    chosen = ledger.lookup(model.options, variants)
+    if chosen is None:
+        return variants
+    runnable = [(v, plan) for v, plan in ledger.measured(model.options) if model.valid(v) == v]
+    best, plan = max(runnable, key=lambda vp: vp[1]["measured"]["rate"])
+    if plan["measured"]["rate"] <= chosen["measured"]["rate"]:
+        return variants
+    changed = ", ".join(f"{o} = {best.get(o) or 'its own'}" for o in model.options if best.get(o) != variants.get(o))
+    reasons.append(f"measured as whole plans ({ledger.path.name}): {measured_text(plan['measured'])} with {changed}, "
+                   f"against {measured_text(chosen['measured'])} for the predicted choice; runs the measured one")
+    return best
+
+
+def measured_text(measured: dict) -> str:
+    return f"{measured['rate']:.1%} [{measured['low']:.1%}, {measured['high']:.1%}] n={measured['n']}"
 
 
 def _stop_reason(model: PlanModel, variants: dict[str, str], now: float, target: float, budget: int, spent: int,

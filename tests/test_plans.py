@@ -1,0 +1,68 @@
+"""Whole plans measured in the simulator (the zoo's plans.json) and the plan-level repair's use of them, on the
+kinematic domain in a temporary copy of its zoo."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from retread.adaptation.library import Library
+from retread.adaptation.plans import LEDGER, PlanLedger, measure_plan
+from retread.adaptation.selection import repair_plan
+from retread.domains import get_domain
+from retread.errors import RetreadError
+from retread.planning.predict import predict
+
+SHIPPED = get_domain("kinematic").zoo_dir
+OPTIONS = ["reach", "grasp", "lift", "carry", "place"]
+needs_zoo = pytest.mark.skipif(not (SHIPPED / "adapted").exists(), reason="kinematic zoo not trained")
+
+
+@pytest.fixture
+def library(tmp_path):
+    shutil.copytree(SHIPPED, tmp_path / "zoo")
+    return Library.of("kinematic", zoo=tmp_path / "zoo")
+
+
+def measured(rate, n=200):
+    return {"rate": rate, "low": rate - 0.05, "high": rate + 0.05, "n": n}
+
+
+@needs_zoo
+def test_a_measured_plan_counts_while_its_policies_are_the_zoos(library):
+    got = measure_plan(library, OPTIONS, {}, 20, seed=5)
+    assert got["n"] == 20 and 0.0 <= got["rate"] <= 1.0
+    assert measure_plan(library, OPTIONS, {}, 20, seed=5) == got  # same seed, same runs
+    ledger = PlanLedger(library)
+    ledger.record(OPTIONS, {}, got, 5, "retread measure-plan")
+    assert ledger.lookup(OPTIONS, {})["measured"] == got
+    assert ledger.lookup(OPTIONS, {"carry": "carry__rm-support__carry-place"}) is None  # another plan
+    path = library.root / LEDGER  # measured with a place the zoo no longer has: it no longer counts
+    path.write_text(path.read_text().replace(library.entry("place").manifest["files"]["model.zip"], "0" * 64))
+    assert ledger.lookup(OPTIONS, {}) is None and ledger.measured(OPTIONS) == []
+    with pytest.raises(RetreadError, match="at least one run"):
+        measure_plan(library, OPTIONS, {}, 0, seed=5)
+
+
+@needs_zoo
+def test_the_repair_runs_a_plan_measured_higher_than_its_measured_choice(library):
+    pairs = predict("pick_place", "kinematic").pairs
+    chosen = repair_plan(library, pairs, train=False, log=lambda _: None).variants
+    assert chosen, "the kinematic plan is repaired from the zoo"
+    ledger = PlanLedger(library)
+    ledger.record(OPTIONS, {}, measured(0.9), 0, "test")
+    again = repair_plan(library, pairs, train=False, log=lambda _: None)
+    assert again.variants == chosen  # its own choice unmeasured: a measured plan does not overrule a prediction
+    ledger.record(OPTIONS, chosen, measured(0.5), 0, "test")
+    again = repair_plan(library, pairs, train=False, log=lambda _: None)
+    assert again.variants == {} and "measured as whole plans" in again.reasons[-1]
+    ledger.record(OPTIONS, {}, measured(0.4), 0, "test")  # measured again, lower: the predicted choice stands
+    assert repair_plan(library, pairs, train=False, log=lambda _: None).variants == chosen
+
+
+@needs_zoo
+def test_a_broken_ledger_names_the_fix(library):
+    (library.root / LEDGER).write_text("{not json")
+    with pytest.raises(RetreadError, match="restore it from git or delete it"):
+        PlanLedger(library).lookup(OPTIONS, {})

@@ -265,7 +265,7 @@ def measure_plan_cmd(
                + (f" --variants {','.join(f'{o}={v}' for o, v in chosen.items())}" if chosen else "")
                + f" --episodes {episodes} --seed {seed}")
     PlanLedger(library).record(options, chosen, measured, seed, command)
-    console.print(f"{' → '.join(f'{o}[{chosen[o]}]' if o in chosen else o for o in options)}: first pass {_interval(measured)}")
+    console.print(f"{' → '.join(f'{o} ({chosen[o]})' if o in chosen else o for o in options)}: first pass {_interval(measured)}")
 
 
 @app.command("train", cls=RegistryHelp)

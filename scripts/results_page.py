@@ -22,6 +22,7 @@ from pathlib import Path
 
 from retread.adaptation.adapters import get_adapter, pair_label
 from retread.adaptation.library import Library
+from retread.adaptation.plans import PlanLedger
 from retread.defaults import DEFAULT_DOMAIN
 from retread.domains import domain_names
 from retread.domains.training import default_run_dir
@@ -403,6 +404,20 @@ def runs_section(domain: str) -> list[str]:
                     "command"], rows)]
 
 
+def plans_section(library: Library) -> list[str]:
+    ledger = PlanLedger(library)
+    short = lambda o, v: f"{o}[`{library.entry(o, v).id}`]" if v and library.has(o, v) else (f"{o}[`{v}`]" if v else o)  # noqa: E731
+    rows = [[" → ".join(short(o, v) for o, v in plan["plan"]), f"{ci(plan['measured'])} n={plan['measured']['n']}",
+             "yes" if ledger.lookup([o for o, _ in plan["plan"]], {o: v for o, v in plan["plan"] if v}) else "no (a policy changed)",
+             f"`{plan['command']}`"] for plan in ledger.plans()]
+    if not rows:
+        return []
+    return [f"### Plans measured as a whole (`{rel(ledger.path)}`)", "",
+            "First pass from the task's start, no replanning: the plan-level repair runs the plan measured highest "
+            "when its own predicted choice is measured too.", "",
+            *table(["plan", "first pass", "counts", "command"], rows)]
+
+
 def calibration_section(domain: str) -> list[str]:
     found = read_json(FIGURES / f"calibration-{domain}.json")
     if found is None:
@@ -475,7 +490,7 @@ def page() -> str:
         library = Library.of(domain)
         lines += [f"## {domain}", ""]
         for section in (zoo_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
-                        unfinished_section(library), runs_section(domain), protocol_section(domain), calibration_section(domain),
+                        unfinished_section(library), plans_section(library), runs_section(domain), protocol_section(domain), calibration_section(domain),
                         speed_section(domain)):
             lines += section
     return "\n".join(lines).rstrip() + "\n"

@@ -40,7 +40,8 @@ class PlanLedger:
         self.library = library
         self.path = Path(library.root) / LEDGER
 
-    def _read(self) -> list[dict]:
+    def plans(self) -> list[dict]:
+        """Every recorded measurement, current or not."""
         if not self.path.exists():
             return []
         try:
@@ -57,19 +58,19 @@ class PlanLedger:
 
     def measured(self, options: list[str]) -> list[tuple[dict[str, str], dict]]:
         """(variants, measured) of every plan running ``options`` whose policies are still the zoo's."""
-        return [({o: v for o, v in plan["plan"] if v is not None}, plan) for plan in self._read()
+        return [({o: v for o, v in plan["plan"] if v is not None}, plan) for plan in self.plans()
                 if [o for o, _ in plan["plan"]] == list(options) and self._current(plan)]
 
     def lookup(self, options: list[str], variants: dict[str, str]) -> dict | None:
         """The measurement of this plan with these variants, if its policies are still the zoo's."""
         key = plan_key(options, variants)
-        return next((plan for plan in self._read() if plan["plan"] == key and self._current(plan)), None)
+        return next((plan for plan in self.plans() if plan["plan"] == key and self._current(plan)), None)
 
     def record(self, options: list[str], variants: dict[str, str], measured: dict, seed: int, command: str) -> dict:
         """Add (or replace) this plan's measurement; saved atomically."""
         key, hashes = plan_key(options, variants), plan_hashes(self.library, options, variants)
         plan = {"plan": key, "parents": hashes, "measured": measured, "seed": seed, "command": command}
-        kept = [p for p in self._read() if p["plan"] != key]
+        kept = [p for p in self.plans() if p["plan"] != key]
         write_json_atomic(self.path, {"plans": [*kept, plan]})
         return plan
 

@@ -330,11 +330,10 @@ class Adapter(ABC):
         if upstream_variant is not None and self.retrains == "upstream":
             raise RetreadError(f"{self.name} retrains the upstream option itself; it cannot start from the adapted "
                                f"{upstream_variant!r}; pass the options before it with --after instead")
+        ahead = ", ".join(a.name for a in ADAPTERS.values() if a.plans_ahead)
         if then and not self.plans_ahead:
-            ahead = ", ".join(a.name for a in ADAPTERS.values() if a.plans_ahead)
             raise RetreadError(f"{self.name} is trained against the downstream alone; --then is for {ahead}")
         if downstream_variant is not None and not self.plans_ahead:
-            ahead = ", ".join(a.name for a in ADAPTERS.values() if a.plans_ahead)
             raise RetreadError(f"{self.name} is trained against the downstream's own recorded sets; --downstream-variant "
                                f"(the adapted downstream a plan runs) is for {ahead}")
 
@@ -356,7 +355,7 @@ class Adapter(ABC):
         pair = PairToAdapt(library, library.record(upstream, upstream_variant), library.record(downstream, downstream_variant),
                            seed, library.oracle(seed=seed), upstream_variant, context, then=then,
                            downstream_variant=downstream_variant)
-        ahead = (then, downstream_variant)
+        against = (then, downstream_variant)  # what a method that plans ahead is trained against
         check_adjacent(pair)
         retrained = self.retrained(upstream, downstream)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)
@@ -366,8 +365,8 @@ class Adapter(ABC):
                 f"a budget of {budget} steps cannot converge: training first collects {config.algo_kwargs.get('learning_starts', 100)} "
                 f"random steps and evaluates every {config.eval_every}; use --budget {minimum} or more"
             )
-        variant = self.variant(upstream, downstream, upstream_variant, context, *ahead)
-        cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context, *ahead)
+        variant = self.variant(upstream, downstream, upstream_variant, context, *against)
+        cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context, *against)
         if cached is not None:
             m = cached.manifest
             # measured success is the manifest's; the prediction is today's oracle's (the one recorded may predate it)
@@ -391,8 +390,8 @@ class Adapter(ABC):
                 "name": variant, "kind": "adapted", "method": self.name, "pair": [upstream, downstream],
                 "upstream_variant": upstream_variant, "context": [list(c) for c in context] if context else None,
                 "then": [list(c) for c in then] if then else None, "downstream_variant": downstream_variant,
-                "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant, context, *ahead),
-                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context, *ahead),
+                "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant, context, *against),
+                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context, *against),
             }, force=force)
             earlier = adapted_dir(library.root, variant, not result.converged)  # published there before this resume
             if earlier.exists():

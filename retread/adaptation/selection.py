@@ -126,23 +126,23 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
             continue
         upstream_variant = out.variants.get(pair.upstream)
         context = plan_context(pairs, position, out.variants)
-        ahead = (plan_rest(pairs, position, out.variants), out.variants.get(pair.downstream)) if adapter.plans_ahead \
+        against = (plan_rest(pairs, position, out.variants), out.variants.get(pair.downstream)) if adapter.plans_ahead \
             else (None, None)
         why = f"{method}: chosen by the caller"
         up_variant, chain = chain_of(adapter, upstream_variant, context)
         # an upstream retrained from the context's ends supersedes an earlier adaptation of it: it starts there too
-        entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget, *ahead)
+        entry, made_in = cached_in_plan(library, adapter, pair, upstream_variant, context, budget, *against)
         if entry is not None and made_in != chain:
             why += context_note(made_in, chain)
             chain = made_in  # reuse the zoo's converged adaptation made in less of the context rather than train another
-        if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain, *ahead) is None:
-            out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain, *ahead))
+        if not train and adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget, chain, *against) is None:
+            out.missing.append(adapter.command(library, pair.upstream, pair.downstream, budget, seed, up_variant, chain, *against))
             out.variants[adapter.retrained(pair.upstream, pair.downstream)] = adapter.variant(
-                pair.upstream, pair.downstream, up_variant, chain, *ahead)
+                pair.upstream, pair.downstream, up_variant, chain, *against)
             continue
         adaptation = adapter.adapt(library, pair.upstream, pair.downstream, budget, seed=seed, upstream_variant=up_variant,
-                                   context=chain, measure_episodes=measure_episodes, log=log, then=ahead[0],
-                                   downstream_variant=ahead[1])
+                                   context=chain, measure_episodes=measure_episodes, log=log, then=against[0],
+                                   downstream_variant=against[1])
         out.adaptations.append(adaptation)
         if adaptation.converged:
             out.variants[adaptation.retrained] = adaptation.variant

@@ -54,7 +54,8 @@ class PlanLedger:
         """Whether every policy the measured ``plan`` ran is still the zoo's."""
         if not all(self.library.has(option, variant) for option, variant in plan["plan"]):
             return False
-        return plan["parents"] == [self.library.entry(o, v).manifest["files"]["model.zip"] for o, v in plan["plan"]]
+        options, variants = [o for o, _ in plan["plan"]], {o: v for o, v in plan["plan"] if v is not None}
+        return plan["parents"] == plan_hashes(self.library, options, variants)
 
     def measured(self, options: list[str]) -> list[tuple[dict[str, str], dict]]:
         """(variants, measured) of every plan running ``options`` whose policies are still the zoo's."""

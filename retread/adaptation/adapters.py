@@ -637,11 +637,19 @@ class SupportAdapter(Adapter):
     def support_job(self, pair: PairToAdapt, model, good: FeatureView, bar: float) -> TrainingJob:
         """Train the upstream to end where ``model`` (a competence model's ``predict``) is at least ``bar``, shaped
         towards the downstream starts ``good`` where it is."""
-        pos, quat = pair.domain.start_pose(pair.downstream.name, good)
-        pose = lambda f, _d=pair.domain, _o=pair.downstream.name: _d.start_pose(_o, f)  # noqa: E731
-        task = SupportTask(pair.upstream.spec, pose, pair.domain.oracle_embedding, model, pos, quat, min_competence=bar)
+        return self.upstream_job(pair, nearest_start_task(pair, SupportTask, model, good, min_competence=bar))
+
+    def upstream_job(self, pair: PairToAdapt, task) -> TrainingJob:
+        """The upstream trained on ``task`` from where the plan starts it, warm-started if the method is."""
         warm_start = pair.library.entry(pair.upstream.name).path / "model.zip" if self.warm_starts else None
         return option_job(pair.domain, pair.upstream.name, task=task, warm_start=warm_start, start=pair.upstream_start)
+
+
+def nearest_start_task(pair: PairToAdapt, task_class, model, good: FeatureView, **task_kwargs):
+    """A ``task_class`` task (:mod:`.tasks`) for the upstream, shaped toward the downstream starts ``good``."""
+    pos, quat = pair.domain.start_pose(pair.downstream.name, good)
+    pose = lambda f, _d=pair.domain, _o=pair.downstream.name: _d.start_pose(_o, f)  # noqa: E731
+    return task_class(pair.upstream.spec, pose, pair.domain.oracle_embedding, model, pos, quat, **task_kwargs)
 
 
 class SupportFinetuneAdapter(SupportAdapter):
@@ -678,12 +686,8 @@ class SuffixFinetuneAdapter(SupportFinetuneAdapter):
 
     def job(self, pair):
         feasibility, good, _ = pair.suffix
-        pos, quat = pair.domain.start_pose(pair.downstream.name, good)
-        pose = lambda f, _d=pair.domain, _o=pair.downstream.name: _d.start_pose(_o, f)  # noqa: E731
-        task = SuffixBonusTask(pair.upstream.spec, pose, pair.domain.oracle_embedding, feasibility, pos, quat)
-        warm_start = pair.library.entry(pair.upstream.name).path / "model.zip"
-        job = option_job(pair.domain, pair.upstream.name, task=task, warm_start=warm_start, start=pair.upstream_start)
-        layout = pair.domain.layout
+        task, layout = nearest_start_task(pair, SuffixBonusTask, feasibility, good), pair.domain.layout
+        job = self.upstream_job(pair, task)
         job.score = lambda e: task.predicted(layout.view(e.end_features)) if e.success else 0.0
         return job
 

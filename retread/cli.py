@@ -333,8 +333,9 @@ def adapt_cmd(
     seed: int = typer.Option(0),
     upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from (origin methods), "
                                                               "by its name or its id (`retread zoo list`)"),
-    downstream_variant: Optional[str] = typer.Option(None, help="the adapted downstream entry the plan runs (rm-suffix-finetune), "
-                                                                "by its name or its id"),
+    downstream_variant: Optional[str] = typer.Option(None, help="the adapted downstream entry the plan runs, by its name or "
+                                                                "its id: rm-suffix-finetune trains against it, a warm-starting "
+                                                                "downstream method (origin-finetune, chain-finetune) starts from it"),
     after: Optional[str] = typer.Option(None, help="the plan context: the options (or adapted entries, by name or id) run before UPSTREAM in the plan, "
                                                    "comma-separated, e.g. reach,grasp,lift: the adapter trains from where "
                                                    "the plan really leaves them"),

@@ -212,6 +212,34 @@ def test_a_method_trained_in_context_repairs_every_pair_left_to_right_composable
     assert planned.missing[1].endswith(f"--upstream-variant {grasp} --after reach")
 
 
+@needs_zoo
+def test_a_warm_started_downstream_method_continues_the_adapted_downstream_the_plan_runs(tmp_path, tiny):
+    """With ``downstream_variant`` origin-finetune continues that entry's policy, not the zoo's own option: its job,
+    name, parents and command say so, and the chooser offers it for a plan that runs that entry."""
+    from retread.adaptation.selection import candidates
+
+    for option in OPTIONS:  # a zoo of its own: no other test's adaptations compete in the choice
+        shutil.copytree(SHIPPED / option, tmp_path / "zoo" / option)
+    library = Library.of(DOMAIN, zoo=tmp_path / "zoo")
+    adapter, quiet = get_adapter("origin-finetune"), (lambda _: None)
+    first = adapter.adapt(library, "carry", "place", TINY_BUDGET, measure_episodes=2, log=quiet).variant
+    pair = PairToAdapt(library, library.record("carry"), library.record("place", first), 0, library.oracle(),
+                       downstream_variant=first)
+    adapter.prepare(pair, tmp_path / "run", 20, log=quiet)
+    assert adapter.job(pair).warm_start == library.entry("place", first).path / "model.zip"
+    again = adapter.adapt(library, "carry", "place", TINY_BUDGET, downstream_variant=first, measure_episodes=2, log=quiet)
+    assert again.variant == f"place__origin-finetune__carry-{first}"
+    manifest = again.entry.manifest
+    assert manifest["parents"]["place"] == library.entry("place", first).manifest["files"]["model.zip"]
+    assert f"--downstream-variant {first}" in manifest["command"]
+    _pretend_converged(again.entry)
+    from retread.planning.predict import predict
+
+    pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream == "carry"]
+    offered = {c.variant: c.downstream_variant for c in candidates(PlanModel(library, pairs), {"place": first}, 0, False)}
+    assert offered.get(again.variant) == first
+
+
 def _pretend_converged(entry, measured_after: float | None = None):
     """Mark a tiny run converged in its manifest, optionally with the measured pair success after it."""
     path = entry.path / "manifest.json"

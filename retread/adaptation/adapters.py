@@ -78,7 +78,7 @@ class Adaptation:
     upstream_variant: str | None = None  # the adapted upstream this pair chains from, if any
     context: "Context | None" = None  # the options run before the upstream, as (option, variant)
     then: "Context | None" = None  # the options run after the downstream (methods that plan ahead)
-    downstream_variant: str | None = None  # the adapted downstream the plan runs, if any (methods that plan ahead)
+    downstream_variant: str | None = None  # the adapted downstream it was made from, if any (uses_downstream_variant)
 
     def pair_options(self) -> tuple[tuple[str, str | None], tuple[str, str | None]]:
         """The repaired pair as (option, zoo variant) for upstream and downstream, as :func:`measure_pair` takes it."""
@@ -183,7 +183,7 @@ class PairToAdapt:
     context: Context | None = None
     pools: StartPools | None = None  # set by :meth:`Adapter.prepare` before anything is measured or trained
     then: Context | None = None
-    downstream_variant: str | None = None  # the adapted downstream the plan runs (methods that plan ahead)
+    downstream_variant: str | None = None  # the adapted downstream the plan runs (uses_downstream_variant)
     # set by a method that plans ahead: F_k of the downstream and ``then``, the plan's downstream starts to end at, and
     # its bar on the mean of success x F_k where the upstream ends
     suffix: "tuple[SuffixFeasibility, FeatureView, float] | None" = None
@@ -303,6 +303,12 @@ class Adapter(ABC):
     in_context = False
     context_rollouts = CONTEXT_ROLLOUTS  # prefix runs its start states come from
 
+    @property
+    def uses_downstream_variant(self) -> bool:
+        """Made from the adapted downstream a plan runs (``downstream_variant``): trained against it (a method that
+        plans ahead) or warm-started from it (a downstream method that warm-starts)."""
+        return self.plans_ahead or (self.warm_starts and self.retrains == "downstream")
+
     @abstractmethod
     def job(self, pair: PairToAdapt) -> TrainingJob:
         """The training job that produces the adapted option."""
@@ -333,9 +339,10 @@ class Adapter(ABC):
         ahead = ", ".join(a.name for a in ADAPTERS.values() if a.plans_ahead)
         if then and not self.plans_ahead:
             raise RetreadError(f"{self.name} is trained against the downstream alone; --then is for {ahead}")
-        if downstream_variant is not None and not self.plans_ahead:
-            raise RetreadError(f"{self.name} is trained against the downstream's own recorded sets; --downstream-variant "
-                               f"(the adapted downstream a plan runs) is for {ahead}")
+        if downstream_variant is not None and not self.uses_downstream_variant:
+            users = ", ".join(a.name for a in ADAPTERS.values() if a.uses_downstream_variant)
+            raise RetreadError(f"{self.name} is made without the downstream's policy; --downstream-variant (the adapted "
+                               f"downstream a plan runs) is for {users}")
 
     @validated
     def adapt(self, library: Library, upstream: str, downstream: str, budget: int, *, seed: int = 0,
@@ -345,7 +352,7 @@ class Adapter(ABC):
               downstream_variant: str | None = None) -> Adaptation:
         """Adapt the pair; ``upstream_variant`` is an adapted upstream to chain from (downstream methods),
         ``context`` the options run before the upstream in the plan, ``then`` those run after the downstream and
-        ``downstream_variant`` the adapted downstream the plan runs (methods that plan ahead); ``force`` publishes
+        ``downstream_variant`` the adapted downstream the plan runs (trained against, or warm-started from); ``force`` publishes
         even a run that measures below the zoo entry it replaces."""
         domain = library.domain
         # an id anywhere: the long name, which names, caches and manifests are keyed by
@@ -355,7 +362,7 @@ class Adapter(ABC):
         pair = PairToAdapt(library, library.record(upstream, upstream_variant), library.record(downstream, downstream_variant),
                            seed, library.oracle(seed=seed), upstream_variant, context, then=then,
                            downstream_variant=downstream_variant)
-        against = (then, downstream_variant)  # what a method that plans ahead is trained against
+        against = (then, downstream_variant)  # what a method that plans ahead is trained against (or warm-started from)
         check_adjacent(pair)
         retrained = self.retrained(upstream, downstream)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)
@@ -555,7 +562,7 @@ class OriginFinetuneAdapter(Adapter):
     def finetune_job(self, pair: PairToAdapt, trained_from: StatePool, judged_from: StatePool) -> TrainingJob:
         start = Mixture([(trained_from, 0.5), (OwnOrigin(), 0.5)])
         return option_job(pair.domain, pair.downstream.name, start=start, judged_from=judged_from,
-                          warm_start=pair.library.entry(pair.downstream.name).path / "model.zip")
+                          warm_start=pair.library.entry(pair.downstream.name, pair.downstream_variant).path / "model.zip")
 
 
 class ChainFinetuneAdapter(OriginFinetuneAdapter):

@@ -126,8 +126,8 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
             continue
         upstream_variant = out.variants.get(pair.upstream)
         context = plan_context(pairs, position, out.variants)
-        against = (plan_rest(pairs, position, out.variants), out.variants.get(pair.downstream)) if adapter.plans_ahead \
-            else (None, None)
+        against = (plan_rest(pairs, position, out.variants) if adapter.plans_ahead else None,
+                   out.variants.get(pair.downstream) if adapter.uses_downstream_variant else None)
         why = f"{method}: chosen by the caller"
         up_variant, chain = chain_of(adapter, upstream_variant, context)
         # an upstream retrained from the context's ends supersedes an earlier adaptation of it: it starts there too
@@ -363,17 +363,23 @@ def candidates(model: PlanModel, variants: dict[str, str], budget_left: int, tra
         context = plan_context(model.pairs, position, variants)
         for adapter in ADAPTERS.values():
             up_variant = variants.get(pair.upstream) if adapter.retrains == "downstream" else None
-            then, down_variant = ((plan_rest(model.pairs, position, variants), variants.get(pair.downstream))
-                                  if adapter.plans_ahead else (None, None))
+            then = plan_rest(model.pairs, position, variants) if adapter.plans_ahead else None
+            # planning ahead: against the downstream the plan runs; warm-started: from the downstream's own policy,
+            # or from the variant the plan runs (a repair of a repair); a new one is trained from the first
+            built_on = ([variants.get(pair.downstream)] if adapter.plans_ahead
+                        else list(dict.fromkeys([None, variants.get(pair.downstream)])) if adapter.uses_downstream_variant
+                        else [None])
             made = [context] if adapter.in_context else [*context_suffixes(context), None]
-            for made_in in made:
-                entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, made_in, then, down_variant)
-                if entry is None or not entry.manifest["converged"]:
-                    continue
-                trial = model.valid(variants | {entry.option: entry.name})
-                if trial.get(entry.option) == entry.name:
-                    out.append(Candidate(adapter, pair, position, up_variant, made_in, then, entry.name, 0, "in the zoo",
-                                         model.steps(trial), variants, down_variant))
+            for down_variant in built_on:
+                for made_in in made:
+                    entry = adapter.cached(library, pair.upstream, pair.downstream, up_variant, made_in, then, down_variant)
+                    if entry is None or not entry.manifest["converged"]:
+                        continue
+                    trial = model.valid(variants | {entry.option: entry.name})
+                    if trial.get(entry.option) == entry.name:
+                        out.append(Candidate(adapter, pair, position, up_variant, made_in, then, entry.name, 0,
+                                             "in the zoo", model.steps(trial), variants, down_variant))
+            down_variant = built_on[0]
             name = adapter.variant(pair.upstream, pair.downstream, up_variant, context, then, down_variant)
             if not train or adapter.reusable(library, pair.upstream, pair.downstream, up_variant, budget_left, context, then,
                                              down_variant):

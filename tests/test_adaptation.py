@@ -19,6 +19,7 @@ from retread.composability.distance import pose_distance
 from retread.domains import get_domain
 from retread.domains.training import adaptation_run_dir
 from retread.errors import RetreadError
+from retread.skills.option import TERM_BONUS
 from retread.skills.zoo import short_id
 from retread.stats import wilson_interval
 from tiny import tiny_config
@@ -197,6 +198,7 @@ def test_chain_finetune_trains_from_the_plans_starts_and_judges_its_bar_on_start
     # the in-context bar, not the option's YAML, and no higher than lift reaches from its own origin
     own = library.record("lift").result.extras["success"].astype(bool)
     assert config["success_threshold"] == min(CHAIN_SUCCESS, wilson_interval(int(own.sum()), len(own))[0])
+    assert config["failure_penalty"] == TERM_BONUS  # a violation ends the plan: it costs what a success earns
 
 
 @needs_zoo

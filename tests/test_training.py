@@ -202,3 +202,31 @@ def test_a_broad_start_fraction_outside_zero_to_one_is_refused(tmp_path):
     path.write_text("default: {broad_start_fraction: 1.5}\n")
     with pytest.raises(RetreadError, match="broad_start_fraction"):
         resolve(path, "reach")
+
+
+def test_a_failure_penalty_costs_the_learner_only_on_a_step_a_violation_ends():
+    import gymnasium as gym
+
+    from retread.skills.training import _FailurePenalty
+
+    class Scripted(gym.Env):  # three steps: on the way, a violation, a success
+        observation_space, action_space = gym.spaces.Box(-1, 1, (1,)), gym.spaces.Box(-1, 1, (1,))
+        outcomes = [(False, None), (True, "cup_tipped"), (True, None)]
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(1, dtype=np.float32), {}
+
+        def step(self, action):
+            terminated, violation = self.outcomes.pop(0)
+            return np.zeros(1, dtype=np.float32), 1.0, terminated, False, {"violation": violation}
+
+    env = _FailurePenalty(Scripted(), 1000.0)
+    env.reset()
+    assert [env.step(np.zeros(1))[1] for _ in range(3)] == [1.0, -999.0, 1.0]
+
+
+def test_a_negative_failure_penalty_is_refused(tmp_path):
+    path = tmp_path / "h.yml"
+    path.write_text("default: {failure_penalty: -5}\n")
+    with pytest.raises(RetreadError, match="failure_penalty"):
+        resolve(path, "reach")

@@ -5,7 +5,8 @@
 - ``origin``          (paper) new o_j trained from states where o_i really ends (R_i): O'_j >= R_i
 - ``origin-finetune`` (ours)  o_j warm-started, trained from a mix of R_i and its own origin
 - ``chain-finetune``  (ours)  origin-finetune in the plan's context, every pair, held to a 98 % bar judged on
-                            held-out starts where the plan really starts o_j
+                            held-out starts where the plan really starts o_j; a violation costs it what a
+                            success earns (the plan ends there)
 - ``rm-centroid``     (paper) new o_i trained to end at the O_j sample nearest O_j's centroid
 - ``rm-median``       (paper abstract) ... at the medoid of O_j
 - ``rm-density``      (paper) ... at the O_j sample with the most neighbours
@@ -55,6 +56,7 @@ from retread.errors import RetreadError, choose, validated
 from retread.registrations import remember
 from retread.skills.features import FeatureView
 from retread.skills.io import exclusive_dir, write_json_atomic, write_npz_atomic
+from retread.skills.option import TERM_BONUS
 from retread.skills.training import TrainingJob, TrainResult, has_checkpoint, train
 from retread.skills.zoo import ZooEntry, adapted_dir, publish, read_entry
 from retread.stats import rate_with_interval, wilson_interval
@@ -302,6 +304,7 @@ class Adapter(ABC):
     # only from an entry made in that whole context, and run on every pair of the plan, composable or not, left to right
     in_context = False
     context_rollouts = CONTEXT_ROLLOUTS  # prefix runs its start states come from
+    failure_penalty = 0.0  # what a violation costs the learner beyond the option's reward (TrainConfig.failure_penalty)
 
     @property
     def uses_downstream_variant(self) -> bool:
@@ -388,6 +391,7 @@ class Adapter(ABC):
             self.prepare(pair, run_dir, min(config.result_episodes, self.context_rollouts), log)
             bar = self.success_bar(pair)
             config.success_threshold = config.success_threshold if bar is None else bar
+            config.failure_penalty = max(config.failure_penalty, self.failure_penalty)
             before = self._pair_quality(pair, library, upstream, downstream, None, measure_episodes, seed)
             log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
             result = TrainResult.from_run(run_dir)
@@ -574,6 +578,9 @@ class ChainFinetuneAdapter(OriginFinetuneAdapter):
     """
 
     name, in_context, context_rollouts = "chain-finetune", True, CHAIN_ROLLOUTS
+    # a violation ends the plan: it costs what a success earns. Without it the discount makes a gamble pay: the
+    # Kinova3 place fine-tuned after carry dropped the cup from ~10 cm (6 steps, 1 in 5 tipped) rather than lower it
+    failure_penalty = TERM_BONUS
 
     def success_bar(self, pair):
         # no higher than the option itself reaches from its own origin (the low end of its 95 % interval): Kinova3

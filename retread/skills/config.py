@@ -31,7 +31,7 @@ _RANGES = {
     "success_threshold": (finite, 0.0, 1.0), "checkpoint_every": (whole, 1, MAX_STEPS),
     "result_episodes": (whole, 1, MAX_EPISODES), "probe_episodes": (whole, 0, MAX_EPISODES),
     "torch_threads": (whole, 1, 1024), "n_envs": (whole, 1, 1024), "reward_scale": (finite, 1e-9, 1e9),
-    "broad_start_fraction": (finite, 0.0, 1.0),
+    "failure_penalty": (finite, 0.0, 1e9), "broad_start_fraction": (finite, 0.0, 1.0),
 }
 
 
@@ -52,6 +52,10 @@ class TrainConfig:
     # SAC's reward-scale hyperparameter (Haarnoja et al. 2018): the learner sees reward * reward_scale.
     # The option's reward itself (paper eq. 1, +1000 at TERM) is unchanged and so is what counts as success.
     reward_scale: float = 1.0
+    # what the learner loses, beyond the option's reward, on a step that ends the episode in a violation (0: the
+    # paper's reward, where failing costs only the bonus not earned). With a discount below 1 a sure success a few
+    # steps later is worth less than a gamble now: Kinova3 place learned to drop the cup from ~10 cm and tipped 1 in 5
+    failure_penalty: float = 0.0
     # share of an independent option's training episodes started from its probe stager (broad INIT) instead of its
     # origin: a far origin (door reach: home, ~50 cm from the lever) rarely ends near TERM early in training, so the
     # last centimetres are seldom seen; convergence and the result set are still judged from the origin alone, and the

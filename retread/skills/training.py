@@ -129,6 +129,20 @@ class _Recorder:
         return float(np.mean(recent)) if recent else 0.0
 
 
+class _FailurePenalty(gym.Wrapper):
+    """The learner's reward minus ``penalty`` on the step a violation ends the episode (TrainConfig.failure_penalty)."""
+
+    def __init__(self, env, penalty: float):
+        super().__init__(env)
+        self.penalty = penalty
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        if terminated and info.get("violation") is not None:
+            reward -= self.penalty
+        return observation, reward, terminated, truncated, info
+
+
 class _EpisodeTape(gym.Wrapper):
     """How the env's current episode came about: its generator before the reset, the reset's seed and every
     action since. Replayed into a fresh env, it re-creates the episode in progress exactly (the envs are
@@ -376,6 +390,8 @@ class _Trainer:
         from stable_baselines3.common.monitor import Monitor
 
         env = self.job.make_env("train")
+        if self.config.failure_penalty:
+            env = _FailurePenalty(env, self.config.failure_penalty)
         if self.config.reward_scale != 1.0:
             env = TransformReward(env, lambda r, scale=self.config.reward_scale: r * scale)
         return _EpisodeTape(Monitor(env))

@@ -25,15 +25,24 @@ def test_readme_is_a_short_users_document():
     assert len((ROOT / "README.md").read_text().splitlines()) <= README_MAX_LINES
 
 
-def rounded(value):
-    """Floats to 9 significant digits, everywhere in a JSON value: what differs beyond them is not a new prediction."""
-    if isinstance(value, float):
-        return float(f"{value:.9g}")
-    if isinstance(value, dict):
-        return {k: rounded(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [rounded(v) for v in value]
-    return value
+PREDICTION_TOLERANCE = 2.5e-3  # a quarter of a point, far below any interval the page prints
+
+
+def differences(now, committed, where=""):
+    """Where two JSON values differ, floats beyond PREDICTION_TOLERANCE: another CPU's float rounding can swap a
+    tied nearest neighbour and flip one pushed sample of 3 000 (0.03 points, 0.1 after a product), which is not a
+    new prediction."""
+    if isinstance(now, float) and isinstance(committed, (int, float)):
+        return [] if abs(now - committed) <= PREDICTION_TOLERANCE else [f"{where}: {committed} -> {now}"]
+    if isinstance(now, dict) and isinstance(committed, dict):
+        if now.keys() != committed.keys():
+            return [f"{where}: keys {sorted(committed)} -> {sorted(now)}"]
+        return [d for k in now for d in differences(now[k], committed[k], f"{where}.{k}")]
+    if isinstance(now, list) and isinstance(committed, list):
+        if len(now) != len(committed):
+            return [f"{where}: {len(committed)} items -> {len(now)}"]
+        return [d for i, (a, b) in enumerate(zip(now, committed)) for d in differences(a, b, f"{where}[{i}]")]
+    return [] if now == committed else [f"{where}: {committed} -> {now}"]
 
 
 @pytest.mark.parametrize("path", PREDICTIONS, ids=[p.stem for p in PREDICTIONS])
@@ -42,6 +51,7 @@ def test_committed_predictions_are_what_the_oracle_predicts_now(path):
 
     committed = json.loads(path.read_text())
     now = json.loads(json.dumps(predict(committed["task"], committed["domain"]).to_dict()))
-    assert rounded(now) == rounded(committed), (
-        f"{path.name} is stale: `retread predict {committed['task']} --domain {committed['domain']} --json > "
-        f"docs/figures/{path.name}`, then `python scripts/results_page.py`")
+    changed = differences(now, committed)
+    assert not changed, (
+        f"{path.name} is stale ({'; '.join(changed[:3])}): `retread predict {committed['task']} "
+        f"--domain {committed['domain']} --json > docs/figures/{path.name}`, then `python scripts/results_page.py`")

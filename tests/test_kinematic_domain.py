@@ -455,3 +455,20 @@ def test_a_task_that_asks_more_than_term_ends_where_a_plan_would(domain):
         _, _, terminated, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
         assert terminated and info["is_success"] is success and info["violation"] == violation
         env.close()
+
+
+def test_a_training_constraint_ends_training_episodes_only(domain, monkeypatch):
+    """An option's training constraint ends the episodes it is trained and judged on (CARELESS), never those a plan
+    or a recorded set runs."""
+    import dataclasses
+
+    from retread.domains.base import CARELESS
+
+    spec = dataclasses.replace(domain.spec("reach"), training_constraint=lambda f: np.zeros(len(f), dtype=bool))
+    monkeypatch.setattr(domain, "spec", lambda option: spec)
+    for training, violation in ((False, None), (True, CARELESS)):
+        env = domain.make_env("reach", training=training)
+        env.reset(seed=0)
+        _, _, terminated, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        assert info["violation"] == violation and terminated is training and not info["is_success"]
+        env.close()

@@ -309,6 +309,22 @@ def test_carry_keeps_going_when_the_held_cup_dips_below_where_lift_stops(domain,
     assert not spec.holds("maintain", view(released))
 
 
+def test_place_is_trained_to_hold_the_cup_until_it_is_on_the_table(domain, sim):
+    """Letting go in the air breaks place's training constraint, not its definition: a cup dropped upright on the
+    target is still placed, so the sets the zoo recorded keep their meaning."""
+    features = stage(domain, sim, "place", np.random.default_rng(17))
+    spec = domain.spec("place")
+    released = features.copy()
+    released[LAYOUT.slice("grasped")] = 0.0
+    set_down = released.copy()
+    dz = -opts.cup_height(view(set_down))
+    set_down[LAYOUT.slice("cup_pos")][2] += dz
+    set_down[LAYOUT.slice("ee_pos")][2] += dz
+    for row, careful in ((features, True), (released, False), (set_down, True)):  # held, let go ~10 cm up, set down
+        assert bool(spec.training_constraint(view(row))) is careful
+        assert spec.holds("maintain", view(row))
+
+
 def test_predicates_are_vectorised(domain, sim):
     rng = np.random.default_rng(15)
     batch = _jittered_batch([stage(domain, sim, o, rng) for o in OPTIONS], rng, copies=10)

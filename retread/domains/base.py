@@ -28,6 +28,8 @@ Stager = Callable[["Simulator", np.random.Generator], None]
 
 #: why an episode of a task that asks more than TERM ended: TERM held first, where a plan would have ended the option
 TERM_TOO_SOON = "term_too_soon"
+#: why a training episode ended: the option broke its spec's ``training_constraint``
+CARELESS = "careless"
 
 
 class Simulator(ABC):
@@ -203,8 +205,9 @@ class OptionEnv(gym.Env):
 
     ``terminated`` is True on success (task success, normally TERM), on an
     environment-constraint violation, on a maintenance violation and, for a
-    task that asks more than TERM, on TERM without it (:data:`TERM_TOO_SOON`);
-    ``truncated`` on the horizon. ``info`` carries ``is_success``,
+    task that asks more than TERM, on TERM without it (:data:`TERM_TOO_SOON`),
+    and, when ``training``, on breaking the spec's ``training_constraint``
+    (:data:`CARELESS`); ``truncated`` on the horizon. ``info`` carries ``is_success``,
     ``violation`` (None or a reason) and, at episode end, the start and end
     features/states that the training recorder turns into origin/result sets.
     """
@@ -221,6 +224,7 @@ class OptionEnv(gym.Env):
         start: StartDistribution | None = None,
         task: OptionTask | None = None,
         horizon: int | None = None,
+        training: bool = False,
     ):
         self.domain = domain
         self.option_spec = domain.spec(option)  # not `spec`: Gymnasium owns that name
@@ -228,6 +232,7 @@ class OptionEnv(gym.Env):
         self.start = start or OwnOrigin()
         self.task = task or OptionTask(self.option_spec)
         self.horizon = horizon or self.option_spec.horizon
+        self.constraint = self.option_spec.training_constraint if training else None
         self.observation_space = self.sim.observation_space
         self.action_space = self.sim.action_space
         self._layout = self.sim.layout
@@ -274,6 +279,8 @@ class OptionEnv(gym.Env):
             violation = TERM_TOO_SOON
         elif not success and not self.option_spec.holds("maintain", view):
             violation = "maintenance"
+        elif not success and self.constraint is not None and not self.constraint(view):
+            violation = CARELESS
         success = success and violation is None
         distance = self.task.distance(view)
         forfeited = max(0, self.horizon - self._t) if violation is not None else 0

@@ -31,16 +31,18 @@ def option_job(
     """A training job whose episodes start from ``start`` (default: the option's own origin stager).
 
     Convergence and the result set are measured from ``judged_from`` (default: the start distribution the
-    option is trained from); the probe env samples INIT broadly. Training and convergence use ``task``; the
-    recorded sets (``record``: the result set, ``probe``) run the option as a plan does, stopped at its own TERM:
-    a plan ends a result method's Kinova3 grasp as soon as it holds the cup, not at the pose it was trained to
-    reach, so sets recorded at that pose told the oracle of ends the plan never hands over.
+    option is trained from); the probe env samples INIT broadly. Training and convergence use ``task`` and the
+    option's ``training_constraint``; the recorded sets (``record``: the result set, ``probe``) run the option
+    as a plan does, stopped at its own TERM: a plan ends a result method's Kinova3 grasp as soon as it holds the
+    cup, not at the pose it was trained to reach, so sets recorded at that pose told the oracle of ends the plan
+    never hands over.
     """
     start = start or OwnOrigin()
     starts = {"train": start, "eval": judged_from or start, "record": judged_from or start, "probe": BroadInit()}
 
     def make_env(purpose: str):
-        return domain.make_env(option, start=starts[purpose], task=task if purpose in ("train", "eval") else None)
+        judging = purpose in ("train", "eval")
+        return domain.make_env(option, start=starts[purpose], task=task if judging else None, training=judging)
 
     return TrainingJob(option, domain.name, domain.layout, make_env, warm_start)
 

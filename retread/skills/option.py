@@ -33,7 +33,11 @@ class OptionSpec:
     potential-based term ``progress_weight * (dist_before - dist_after)``
     (Ng et al. 1999), which leaves the optimal policy unchanged but gives a
     signal at every distance, where tanh^2 is flat both far away and close in.
-    ``maintain`` defaults to ``init`` (the paper's goal skills).
+    ``maintain`` defaults to ``init`` (the paper's goal skills). ``training_constraint``, if given, holds
+    the option's training and convergence episodes to more than its definition: a step that breaks it ends
+    the episode as a violation there (``"careless"``), while the option's recorded sets, measurements and
+    plans still judge it by INIT, TERM and maintenance alone, so what the zoo recorded stays valid. It is for
+    a success reached by luck that the reward would otherwise teach (Kinova3 place letting go in the air).
     """
 
     name: str
@@ -44,6 +48,7 @@ class OptionSpec:
     horizon: int
     maintain: Predicate | None = None
     description: str = ""
+    training_constraint: Predicate | None = None
     shaping_scale: float = 1.0
     progress_weight: float = 0.0
 

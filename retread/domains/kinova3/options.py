@@ -211,6 +211,13 @@ def place_maintain(f):
     return cup_to_target_xy(f) <= PLACE_MAINTAIN_XY
 
 
+def set_down(f):
+    """Place's training constraint: hold the cup until it is on the table. Trained without it, every Kinova3 place
+    let go ~10 cm up and dropped the cup, which landed upright about 4 times in 5 and was then often knocked
+    over by the fingers; a penalty on the tipping alone, 5-20 steps after the release, did not unlearn it."""
+    return grasped(f) | cup_on_table(f)
+
+
 # --- shaping distances (paper eq. 2: reward = -tanh(dist)^2) ----------------
 
 
@@ -327,6 +334,7 @@ SPECS: dict[str, OptionSpec] = {
         shaping_scale=SHAPING_SCALE,
         progress_weight=PROGRESS_WEIGHT,
         maintain=place_maintain,
+        training_constraint=set_down,
         description=f"set the cup down upright within {PLACE_XY:.2f} m of the target and let go",
     ),
 }

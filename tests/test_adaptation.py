@@ -229,6 +229,8 @@ def test_a_warm_started_downstream_method_continues_the_adapted_downstream_the_p
                        downstream_variant=first)
     adapter.prepare(pair, tmp_path / "run", 20, log=quiet)
     assert adapter.job(pair).warm_start == library.entry("place", first).path / "model.zip"
+    own = library.record("place").result.extras["success"].astype(bool)  # the bar: the zoo's own option's, not first's
+    assert get_adapter("chain-finetune").success_bar(pair) == min(CHAIN_SUCCESS, wilson_interval(int(own.sum()), len(own))[0])
     again = adapter.adapt(library, "carry", "place", TINY_BUDGET, downstream_variant=first, measure_episodes=2, log=quiet)
     assert again.variant == f"place__origin-finetune__carry-{first}"
     manifest = again.entry.manifest

@@ -584,8 +584,10 @@ class ChainFinetuneAdapter(OriginFinetuneAdapter):
 
     def success_bar(self, pair):
         # no higher than the option itself reaches from its own origin (the low end of its 95 % interval): Kinova3
-        # place succeeds 97.9 % [96.8, 98.6] there, and a fine-tune that must beat its own option never converges
-        outcomes = pair.downstream.result.extras["success"].astype(bool)
+        # place succeeds 97.9 % [96.8, 98.6] there, and a fine-tune that must beat its own option never converges.
+        # The zoo's own option, not the adapted one warm-started from: that one's own origin is where it was
+        # trained in some chain, and a place fine-tuned from one that succeeded 82 % there was held to 79.5 %
+        outcomes = pair.library.record(pair.downstream.name, None).result.extras["success"].astype(bool)
         return min(CHAIN_SUCCESS, wilson_interval(int(outcomes.sum()), len(outcomes))[0])
 
     def prepare(self, pair, run_dir, episodes, log=print):

@@ -62,6 +62,20 @@ def test_the_repair_runs_a_plan_measured_higher_than_its_measured_choice(library
 
 
 @needs_zoo
+def test_a_measured_plan_runs_even_with_entries_made_in_another_plans_context(library, monkeypatch):
+    from retread.adaptation.selection import PlanModel, measured_choice
+
+    model = PlanModel(library, predict("pick_place", "kinematic").pairs)
+    monkeypatch.setattr(model, "valid", lambda variants: {})  # as if the chooser could build no adapted entry
+    other = {"carry": "carry__rm-support__carry-place"}
+    ledger = PlanLedger(library)
+    ledger.record(OPTIONS, {}, measured(0.5), 0, "test")
+    ledger.record(OPTIONS, other, measured(0.9), 0, "test")
+    reasons = []
+    assert measured_choice(model, {}, reasons) == other and "measured as whole plans" in reasons[-1]
+
+
+@needs_zoo
 def test_a_broken_ledger_names_the_fix(library):
     (library.root / LEDGER).write_text("{not json")
     with pytest.raises(RetreadError, match="restore it from git or delete it"):

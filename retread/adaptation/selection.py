@@ -498,8 +498,9 @@ def measured_choice(model: PlanModel, variants: dict[str, str], reasons: list[st
     chosen = ledger.lookup(model.options, variants)
     if chosen is None:
         return variants
-    runnable = [(v, plan) for v, plan in ledger.measured(model.options) if model.valid(v) == v]
-    best, plan = max(runnable, key=lambda vp: vp[1]["measured"]["rate"])
+    # every plan still the zoo's counts, also one running an entry made in another plan's context (a place
+    # fine-tuned after the zoo's lift, run after a fine-tuned lift): it was measured as it runs
+    best, plan = max(ledger.measured(model.options), key=lambda vp: vp[1]["measured"]["rate"])
     if plan["measured"]["rate"] <= chosen["measured"]["rate"]:
         return variants
     changed = ", ".join(f"{o} = {best.get(o) or 'its own'}" for o in model.options if best.get(o) != variants.get(o))

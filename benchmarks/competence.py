@@ -101,7 +101,8 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"command": shlex.join(["python", "benchmarks/competence.py", *sys.argv[1:]]), "domain": args.domain,
-                       "pair": [args.upstream, args.downstream], "episodes": args.episodes, "seed": args.seed,
+                       "pair": [args.upstream, args.downstream], "downstream_variant": args.downstream_variant,
+                       "episodes": args.episodes, "seed": args.seed,
                        "rows": rows}, f, indent=2)
 
 

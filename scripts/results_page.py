@@ -226,9 +226,13 @@ def pairs_section(domain: str) -> list[str]:
 
 
 def competence_section(domain: str) -> list[str]:
-    found = read_json(FIGURES / f"competence-{domain}.json")
-    if found is None:
-        return []
+    """One table per ``competence-<domain>.json`` and ``competence-<domain>.<what>.json`` (another pair or entry)."""
+    paths = [FIGURES / f"competence-{domain}.json", *sorted(FIGURES.glob(f"competence-{domain}.*.json"))]
+    return [line for path in paths if path.exists() for line in competence_table(path)]
+
+
+def competence_table(path: Path) -> list[str]:
+    found = read_json(path)
     metrics = list(found["rows"][0]["metrics"])
     with_failures = all("failures" in row for row in found["rows"])
     rows = []
@@ -239,10 +243,12 @@ def competence_section(domain: str) -> list[str]:
             cells.append(", ".join(f"{reason} {n}" for reason, n in sorted(row["failures"].items(), key=lambda kv: -kv[1])) or "-")
         rows.append(cells)
     upstream, downstream = found["pair"]
-    return [f"### The competence model where {upstream} really ends", "",
-            f"{downstream} run from each {upstream} entry's recorded successful ends, {found['episodes']} held-out episodes "
-            f"per row, against the competence model's mean prediction over the same starts and how well it ranks them "
-            f"(`{found['command']}`, `{rel(FIGURES / f'competence-{domain}.json')}`).", "",
+    variant = found.get("downstream_variant")
+    runs = f"{downstream} (`{variant}`)" if variant else downstream
+    return [f"### The competence model where {upstream} really ends" + (f", for `{variant}`" if variant else ""), "",
+            f"{runs} run from each {upstream} entry's recorded successful ends (or the starts a chain-finetune run "
+            f"held out), {found['episodes']} held-out episodes per row, against the competence model's mean prediction "
+            f"over the same starts and how well it ranks them (`{found['command']}`, `{rel(path)}`).", "",
             *table([f"{upstream} entry", "starts", f"measured {downstream} success",
                     *(f"predicted, {m} metric" for m in metrics), *(["failures"] if with_failures else [])], rows)]
 

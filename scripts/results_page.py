@@ -284,7 +284,10 @@ MEASURED_BEFORE = {
     "kinova3": "The pairs here that run carry were measured while carry's maintenance condition was its INIT (the cup at "
                "least LIFT_HEIGHT = 10 cm above the table), which ended a carry whose held cup dipped a millimetre below "
                "that, where lift hands it over; carry now keeps going while it holds the cup 5 cm clear of the table. "
-               "The whole-task runs and the calibration on this page were measured with the current condition.",
+               "The whole-task runs and the calibration on this page were measured with the current condition. "
+               "Every place here trained before place's training constraint (hold the cup until it is on the table; "
+               "`place-chain-finetune-4d2a59` and those after it) lets go ~10 cm up and drops the cup, the zoo's own "
+               "place too; that is within place's definition, so what they measured stands.",
 }
 
 

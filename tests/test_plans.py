@@ -73,6 +73,8 @@ def test_a_measured_plan_runs_even_with_entries_made_in_another_plans_context(li
     ledger.record(OPTIONS, other, measured(0.9), 0, "test")
     reasons = []
     assert measured_choice(model, {}, reasons) == other and "measured as whole plans" in reasons[-1]
+    ledger.record(OPTIONS, {"carry": "carry__rm-centroid__carry-place"}, measured(0.95), 0, "test")  # a partial entry
+    assert measured_choice(model, {}, []) == other
 
 
 @needs_zoo

@@ -499,8 +499,11 @@ def measured_choice(model: PlanModel, variants: dict[str, str], reasons: list[st
     if chosen is None:
         return variants
     # every plan still the zoo's counts, also one running an entry made in another plan's context (a place
-    # fine-tuned after the zoo's lift, run after a fine-tuned lift): it was measured as it runs
-    best, plan = max(ledger.measured(model.options), key=lambda vp: vp[1]["measured"]["rate"])
+    # fine-tuned after the zoo's lift, run after a fine-tuned lift): it was measured as it runs. Not one running a
+    # partial entry: those are kept for their measurements, never run as converged, and not package data
+    runnable = [(v, plan) for v, plan in ledger.measured(model.options)
+                if all(model.library.entry(o, variant).manifest["converged"] for o, variant in v.items())]
+    best, plan = max(runnable, key=lambda vp: vp[1]["measured"]["rate"])
     if plan["measured"]["rate"] <= chosen["measured"]["rate"]:
         return variants
     changed = ", ".join(f"{o} = {best.get(o) or 'its own'}" for o in model.options if best.get(o) != variants.get(o))

@@ -12,6 +12,7 @@ checkpoint_every: 10000
 confirm_episodes: 200
 eval_episodes: 30
 eval_every: 10000
+failure_penalty: 0.0
 finetune_kwargs:
   learning_rate: 0.0001
   learning_starts: 0

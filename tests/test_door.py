@@ -198,9 +198,10 @@ def test_observation_is_the_cup_scenes_layout_with_the_lever_as_the_cup(sim):
     f = view(stage(sim, "pull", np.random.default_rng(2)))
     obs = sim.observation()
     pivot = sim.d.xpos[sim.latch_body]
-    np.testing.assert_allclose(obs[-6:-3], REL_SCALE * (f["ee_pos"] - f["handle_pos"]), atol=1e-5)
-    np.testing.assert_allclose(obs[-3:], REL_SCALE * (f["handle_pos"] - pivot), atol=1e-5)
-    assert obs[-7] == pytest.approx(f["hinge"], abs=1e-6)  # the cup context's slot
+    np.testing.assert_allclose(obs[-9:-6], REL_SCALE * (f["ee_pos"] - f["handle_pos"]), atol=1e-5)
+    np.testing.assert_allclose(obs[-6:-3], REL_SCALE * (f["handle_pos"] - pivot), atol=1e-5)
+    np.testing.assert_allclose(obs[-3:], sim.d.xmat[sim.latch_body].reshape(3, 3)[:, 2], atol=1e-6)  # the cup's up-axis slot
+    assert obs[-10] == pytest.approx(f["hinge"], abs=1e-6)  # the cup context's slot
     assert (sim.observation_space, sim.action_space) == get_domain("kinova3").spaces()
 
 

@@ -31,6 +31,7 @@ from retread.domains.kinova3.constants import (
 )
 from retread.domains.kinova3.options import LAYOUT
 from retread.errors import RetreadError
+from retread.skills.observation import leading_space, width
 from retread.skills.option import TERM_BONUS
 
 pytestmark = pytest.mark.robosuite
@@ -123,13 +124,19 @@ def test_scenes_place_cup_and_target_apart_and_draw_context(sim):
     assert contexts == {-1, 0, 1}
 
 
-def test_observation_ends_with_the_relative_vectors_in_decimetres(sim):
+def test_observation_ends_with_the_relative_vectors_in_decimetres_then_the_cup_axis(sim):
     from retread.domains.kinova3.simulator import REL_SCALE
 
     sim.new_scene(np.random.default_rng(3))
+    tilted = [np.cos(np.radians(15)), np.sin(np.radians(15)), 0.0, 0.0]  # (w, x, y, z): 30 degrees about x
+    sim.set_cup_pose(view(sim.features())["cup_pos"], tilted)
+    sim._after_change()
     f, obs = view(sim.features()), sim.observation()
-    np.testing.assert_allclose(obs[-6:-3], REL_SCALE * (f["ee_pos"] - f["cup_pos"]), atol=1e-5)
-    np.testing.assert_allclose(obs[-3:], REL_SCALE * (f["cup_pos"] - f["target_pos"]), atol=1e-5)
+    np.testing.assert_allclose(obs[-9:-6], REL_SCALE * (f["ee_pos"] - f["cup_pos"]), atol=1e-5)
+    np.testing.assert_allclose(obs[-6:-3], REL_SCALE * (f["cup_pos"] - f["target_pos"]), atol=1e-5)
+    # the cup's up-axis in the world: its z component is the cosine of the tilt the predicates judge
+    np.testing.assert_allclose(obs[-3:], [0.0, -np.sin(np.radians(30)), np.cos(np.radians(30))], atol=1e-5)
+    assert obs[-1] == pytest.approx(float(opts.cup_axis_cos(f)), abs=1e-5)
 
 
 def test_reach_shaping_funnels_the_approach_from_above():
@@ -696,7 +703,9 @@ def test_shipped_option_verifies_and_loads_with_the_recorded_spaces(domain, sim,
     assert manifest["success_own_origin"]["n"] >= 1000
     assert {"robosuite", "mujoco", "stable-baselines3", "torch"} <= set(manifest["versions"])
     model = entry.model(observation_space=sim.observation_space, action_space=sim.action_space)
-    assert model.observation_space == sim.observation_space and model.action_space == sim.action_space
+    # the options trained before the observation grew its last values (the cup's up-axis) see its leading part
+    assert model.observation_space == leading_space(sim.observation_space, width(model.observation_space))
+    assert model.action_space == sim.action_space
     result = entry.sample_set("result")
     success = result.extras["success"].astype(bool)
     assert len(result) >= 1000 and domain.spec(option).holds("term", result.view())[success].all()

@@ -144,8 +144,6 @@ def test_warm_start_uses_the_finetune_settings(tmp_path, job):
     """A warm-started run acts with its policy from step one and learns at the finetune rate."""
     from dataclasses import replace
 
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
     from retread.skills.training import _Trainer
 
     parent = tmp_path / "parent"
@@ -153,7 +151,7 @@ def test_warm_start_uses_the_finetune_settings(tmp_path, job):
     warm = replace(job, warm_start=parent / "model.zip")
     config = tiny_config(300, finetune_kwargs={"learning_starts": 0, "learning_rate": 1e-5})
     run = _Trainer(warm, config, tmp_path / "child", progress=False, log=lambda _: None)
-    model = run._new_model(DummyVecEnv([run._train_env]))
+    model = run._new_model(run._train_envs())
     assert model.num_timesteps == 0 and model.learning_starts == 0
     assert model.lr_schedule(1.0) == pytest.approx(1e-5)
 

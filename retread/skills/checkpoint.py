@@ -7,6 +7,7 @@ from pathlib import Path
 
 from retread.errors import RetreadError, did_you_mean
 from retread.skills.io import atomic_path
+from retread.skills.observation import is_leading_part, widen_observation
 
 
 ALGORITHM_NAMES = ("SAC", "TD3", "PPO")
@@ -32,10 +33,14 @@ def save_model(model, path: str | Path) -> Path:
 
 
 def check_spaces(path: Path, model, observation_space=None, action_space=None, regenerate: str = "") -> None:
-    """Refuse the checkpoint at ``path`` if ``model`` was trained with other spaces than the env's (None: not checked)."""
+    """Refuse the checkpoint at ``path`` if ``model`` was trained with other spaces than the env's (None: not
+    checked). An observation space that is the leading part of the env's passes: the policy was trained before the
+    observation grew at its end (:mod:`retread.skills.observation`)."""
     fix = f"; regenerate it with `{regenerate}`" if regenerate else ""
     for what, saved, expected in (("observation", model.observation_space, observation_space),
                                   ("action", model.action_space, action_space)):
+        if what == "observation" and expected is not None and is_leading_part(saved, expected):
+            continue
         if expected is not None and saved != expected:
             raise RetreadError(
                 f"checkpoint {path} was trained with {what} space {saved}, but the env has {expected}: "
@@ -44,7 +49,8 @@ def check_spaces(path: Path, model, observation_space=None, action_space=None, r
 
 
 def load_model(path: str | Path, algo: str = "SAC", env=None, *, observation_space=None, action_space=None, regenerate: str = ""):
-    """Load a checkpoint; a corrupt file or spaces that differ from the env's are clear errors."""
+    """Load a checkpoint; a corrupt file or spaces that differ from the env's are clear errors. With ``env`` (to
+    train on it), a model trained on the leading part of its observation is widened to all of it first."""
     path = Path(path)
     fix = f"; regenerate it with `{regenerate}`" if regenerate else ""
     algo_cls = algorithm(algo)
@@ -57,5 +63,7 @@ def load_model(path: str | Path, algo: str = "SAC", env=None, *, observation_spa
     check_spaces(path, model, env.observation_space if env is not None else observation_space,
                  env.action_space if env is not None else action_space, regenerate)
     if env is not None:
+        if is_leading_part(model.observation_space, env.observation_space):
+            model = widen_observation(model, env.observation_space)
         model.set_env(env)
     return model

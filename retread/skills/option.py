@@ -15,6 +15,7 @@ from typing import Callable, Protocol, runtime_checkable
 import numpy as np
 
 from retread.skills.features import FeatureView
+from retread.skills.observation import width
 
 Predicate = Callable[[FeatureView], "np.ndarray | bool"]
 Shaping = Callable[[FeatureView], "np.ndarray | float"]
@@ -67,12 +68,16 @@ class Policy(Protocol):
 
 
 class SB3Policy:
-    """A Stable-Baselines3 model used deterministically."""
+    """A Stable-Baselines3 model used deterministically, on the leading part of the observation it was trained on
+    (:mod:`retread.skills.observation`)."""
 
     def __init__(self, model):
         self.model = model
+        self.width = width(model.observation_space)
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
+        if self.width is not None:
+            observation = np.asarray(observation)[..., : self.width]
         action, _ = self.model.predict(observation, deterministic=True)
         return action
 

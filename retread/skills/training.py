@@ -27,6 +27,7 @@ origin set, but an empty replay buffer: the run goes on, not as it would have.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import random
@@ -40,11 +41,12 @@ import numpy as np
 import yaml
 
 from retread.errors import RetreadError
-from retread.skills.checkpoint import algorithm, load_model, save_model
+from retread.skills.checkpoint import algorithm, check_spaces, load_model, save_model
 from retread.skills.config import TrainConfig
 from retread.skills.features import FeatureLayout
 from retread.skills.io import (atomic_dir, exclusive_dir, recover_dir, sha256_file, write_bytes_atomic, write_json_atomic,
                                write_npz_atomic)
+from retread.skills.observation import LeadingObservation, width
 from retread.skills.option import SB3Policy
 from retread.skills.rollout import Episode, episodes_set, merge_sets, rollout, success_rate
 from retread.skills.samples import SampleSet
@@ -265,11 +267,13 @@ class _Trainer:
             "config": self.config.to_dict(), "files": {name: sha256_file(folder / name) for name in files},
         })
 
-    def load_checkpoint(self, env):
+    def load_checkpoint(self):
         folder = self.checkpoint_dir
         state = read_checkpoint(folder)
-        model = load_model(folder / "model.zip", self.config.algo, observation_space=env.observation_space,
-                           action_space=env.action_space)
+        model = load_model(folder / "model.zip", self.config.algo)
+        # a run resumes on the observation it started with, even if the domain's has grown since
+        env = self._train_envs(width(model.observation_space))
+        check_spaces(folder / "model.zip", model, env.observation_space, env.action_space)
         if model.n_envs != env.num_envs:
             raise RetreadError(f"checkpoint {folder} was taken with n_envs {model.n_envs}, the config now has "
                                f"{env.num_envs}: set n_envs back to {model.n_envs} to resume it")
@@ -348,8 +352,6 @@ class _Trainer:
 
     # --- the run -----------------------------------------------------------------
     def run(self, resume: bool) -> TrainResult:
-        from stable_baselines3.common.vec_env import DummyVecEnv
-
         cfg = self.config
         recover_dir(self.run_dir / "best")
         checkpointed = has_checkpoint(self.run_dir)
@@ -368,12 +370,11 @@ class _Trainer:
                     f"{self.run_dir} already used {done['steps']} steps without converging; "
                     f"pass --resume with --steps above {done['steps']} to continue it"
                 )
-        env = DummyVecEnv([self._train_env] * cfg.n_envs)
         if checkpointed:
-            model = self.load_checkpoint(env)
+            model = self.load_checkpoint()
             self.log(f"[{self.job.option}] resumed at step {model.num_timesteps}")
         else:
-            model = self._new_model(env)
+            model = self._new_model(self._train_envs())
         # only now: a resume refused above leaves the run's files as they were
         write_bytes_atomic(self.run_dir / "config.yml", yaml.safe_dump(cfg.to_dict(), sort_keys=True).encode())
         self._model = model
@@ -385,11 +386,20 @@ class _Trainer:
             self.save_checkpoint(model)
         return self.finish(model)
 
-    def _train_env(self):
+    def _train_envs(self, observation_width: int | None = None):
+        """The run's ``n_envs`` training envs; ``observation_width`` cuts their observation to the part a resumed
+        policy was trained on."""
+        from stable_baselines3.common.vec_env import DummyVecEnv
+
+        return DummyVecEnv([functools.partial(self._train_env, observation_width)] * self.config.n_envs)
+
+    def _train_env(self, observation_width: int | None):
         from gymnasium.wrappers import TransformReward
         from stable_baselines3.common.monitor import Monitor
 
         env = self.job.make_env("train")
+        if observation_width is not None and observation_width < width(env.observation_space):
+            env = LeadingObservation(env, observation_width)
         if self.config.failure_penalty:
             env = _FailurePenalty(env, self.config.failure_penalty)
         if self.config.reward_scale != 1.0:

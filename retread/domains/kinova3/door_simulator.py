@@ -9,7 +9,8 @@ Observation: the cup scene's layout with the lever's grasp point in the cup's
 place, the lever's pivot in the target's, and the hinge angle in the cup
 contents' (0 for a shut door, as the cup's "none"), so a policy of the cup
 scene runs here unchanged and its object-relative inputs mean the same: grip
-site to the object it grasps, the object to the point it is steered about.
+site to the object it grasps, the object to the point it is steered about;
+the lever's up-axis in the cup's.
 
 State: the cup scene's, with the door's pose in the model (root body
 ``body_pos``/``body_quat``, written at every reset) in place of the cup
@@ -61,7 +62,7 @@ class Kinova3DoorSimulator(Kinova3Base):
         features[13] = d.qpos[self.latch_qpos]
         features[14] = 1.0 if grasped else 0.0
         features[15] = table[2]
-        return features, [], (pivot, handle, hinge)
+        return features, [], (pivot, handle, hinge, d.xmat[self.latch_body].reshape(3, 3)[:, 2])
 
     def _scene_state(self) -> np.ndarray:
         return np.concatenate([self.m.body_pos[self.door_root], self.m.body_quat[self.door_root]])

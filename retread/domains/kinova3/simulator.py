@@ -91,7 +91,9 @@ class Kinova3Base(Simulator):
     joint vel, ee pos, ee quat (wxyz), finger qpos, finger qvel, table top xyz, the scene's *target*,
     *object* and *contents* (cup scene: target marker, cup, what the cup holds -- paper V.A), then, as robosuite's
     own tasks do (gripper_to_cube_pos), the relative vectors every option steers by: grip site to object,
-    object to target, in decimetres (REL_SCALE) so they span about the same range as the rest.
+    object to target, in decimetres (REL_SCALE) so they span about the same range as the rest; last the object's
+    up-axis in the world frame, so a policy can see a cup tilted in the hand (appended after the rest: the
+    policies trained before it run on the leading part, :mod:`retread.skills.observation`).
 
     A subclass provides :attr:`env_class`, :meth:`_setup_scene` (its bodies and the geoms the fingers may
     hold, :attr:`object_geoms`), :meth:`_scene_features` and the model-side settings of its state.
@@ -165,7 +167,8 @@ class Kinova3Base(Simulator):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(7,), dtype=np.float32)
         self._action_low = self.action_space.low.astype(np.float64)
         self._action_high = self.action_space.high.astype(np.float64)
-        bounds = [(14, 1.0), (7, 50.0), (3, 5.0), (4, 1.0), (6, np.pi), (6, 100.0), (9, 5.0), (1, 1.0), (6, 30.0)]
+        bounds = [(14, 1.0), (7, 50.0), (3, 5.0), (4, 1.0), (6, np.pi), (6, 100.0), (9, 5.0), (1, 1.0), (6, 30.0),
+                  (3, 1.0)]
         high = np.concatenate([np.full(n, b) for n, b in bounds]).astype(np.float32)
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float32)
         self._obs_high = high
@@ -251,7 +254,8 @@ class Kinova3Base(Simulator):
             )
             collision = bool(((robot1 | robot2) & ~allowed).any())
 
-        features, violations, (target, obj, contents) = self._scene_features(ee_pos, ee_quat, opening, grasped, table)
+        features, violations, (target, obj, contents, obj_up) = self._scene_features(ee_pos, ee_quat, opening, grasped,
+                                                                                      table)
         if collision:
             violations = ["collision", *violations]
         q = d.qpos[self.arm_qpos]
@@ -270,6 +274,7 @@ class Kinova3Base(Simulator):
                 (contents,),
                 REL_SCALE * (ee_pos - obj),
                 REL_SCALE * (obj - target),
+                obj_up,
             ]
         ).astype(np.float32)
         np.clip(obs, -self._obs_high, self._obs_high, out=obs)  # only bites if the physics blew up
@@ -277,7 +282,8 @@ class Kinova3Base(Simulator):
         self._dirty = False
 
     def _scene_features(self, ee_pos, ee_quat, opening, grasped, table) -> tuple[np.ndarray, list[str], tuple]:
-        """(features in :attr:`layout`, the scene's own violations, (target, object, contents) for the observation)."""
+        """(features in :attr:`layout`, the scene's own violations, (target, object, contents, the object's up-axis)
+        for the observation)."""
         raise NotImplementedError
 
     def contacts(self) -> list[tuple[str, str, float]]:
@@ -536,7 +542,7 @@ class Kinova3Simulator(Kinova3Base):
         dy = abs(cup_pos[1] - table[1]) - TABLE_HALF_Y
         if dx > OFF_TABLE_MARGIN or dy > OFF_TABLE_MARGIN or cup_pos[2] < table[2]:
             violations.append("cup_off_table")
-        return features, violations, (target, cup_pos, contents)
+        return features, violations, (target, cup_pos, contents, d.xmat[self.cup_body].reshape(3, 3)[:, 2])
 
     def robosuite_grasp(self) -> bool:
         """Robosuite's own grasp check (slower; :meth:`features` computes the same from the contact arrays)."""

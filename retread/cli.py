@@ -196,8 +196,10 @@ def run_cmd(
     console.print(f"predicted first pass over {episodes} episodes: {_pct(low)}–{_pct(high)} (95%: the oracle's "
                   f"uncertainty and {episodes} runs' chance)")
     recovered, failed = report.recovered()
+    succeeded, launched = report.against_prediction()
     console.print(f"task success (with replanning): {_interval(report.success)}; replanning recovered {recovered} "
-                  f"of {failed} first-pass failures")
+                  f"of {failed} first-pass failures; {succeeded} of {launched} options launched though predicted to "
+                  f"fail (nothing else to try) succeeded")
 
 
 @app.command("repair", cls=RegistryHelp)
@@ -331,8 +333,10 @@ def adapt_cmd(
     domain: str = DomainOpt,
     budget: int = typer.Option(DEFAULT_ADAPTATION_BUDGET, help="env steps the retraining may use"),
     seed: int = typer.Option(0),
-    upstream_variant: Optional[str] = typer.Option(None, help="an adapted upstream entry to chain from (origin methods), "
-                                                              "by its name or its id (`retread zoo list`)"),
+    upstream_variant: Optional[str] = typer.Option(None, help="the adapted upstream entry the plan runs, by its name or "
+                                                              "its id (`retread zoo list`): a downstream method chains from "
+                                                              "it, a warm-starting upstream method (rm-support-finetune, "
+                                                              "rm-suffix-finetune) continues it"),
     downstream_variant: Optional[str] = typer.Option(None, help="the adapted downstream entry the plan runs, by its name or "
                                                                 "its id: rm-suffix-finetune trains against it, a warm-starting "
                                                                 "downstream method (origin-finetune, chain-finetune) starts from it"),

@@ -461,6 +461,8 @@ def test_bad_input(library, tiny):
         get_adapter("origin").adapt(library, "reach", "grasp", 50, log=lambda _: None)
     with pytest.raises(RetreadError, match="pass the options before it with --after"):
         get_adapter("rm-support").adapt(library, "carry", "place", TINY_BUDGET, upstream_variant="carry__x", log=lambda _: None)
+    # an upstream method that warm-starts continues the adapted upstream the plan runs
+    get_adapter("rm-suffix-finetune").check_chain("carry__x")
     with pytest.raises(RetreadError, match="not adjacent"):
         get_adapter("rm-support").adapt(library, "carry", "place", TINY_BUDGET, context=(("reach", None),), log=lambda _: None)
     with pytest.raises(RetreadError, match="no adapted option"):

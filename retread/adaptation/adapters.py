@@ -336,9 +336,10 @@ class Adapter(ABC):
 
     def check_chain(self, upstream_variant: str | None, then: Context | None = None,
                     downstream_variant: str | None = None) -> None:
-        if upstream_variant is not None and self.retrains == "upstream":
-            raise RetreadError(f"{self.name} retrains the upstream option itself; it cannot start from the adapted "
-                               f"{upstream_variant!r}; pass the options before it with --after instead")
+        if upstream_variant is not None and self.retrains == "upstream" and not self.warm_starts:
+            continuing = ", ".join(a.name for a in ADAPTERS.values() if a.retrains == "upstream" and a.warm_starts)
+            raise RetreadError(f"{self.name} trains the upstream option from scratch; it cannot continue the adapted "
+                               f"{upstream_variant!r} ({continuing} can); pass the options before it with --after")
         ahead = ", ".join(a.name for a in ADAPTERS.values() if a.plans_ahead)
         if then and not self.plans_ahead:
             raise RetreadError(f"{self.name} is trained against the downstream alone; --then is for {ahead}")
@@ -353,7 +354,8 @@ class Adapter(ABC):
               measure_episodes: int = DEFAULT_MEASURE_EPISODES,
               force: bool = False, log=print, progress: bool = False, then: Context | None = None,
               downstream_variant: str | None = None) -> Adaptation:
-        """Adapt the pair; ``upstream_variant`` is an adapted upstream to chain from (downstream methods),
+        """Adapt the pair; ``upstream_variant`` is the adapted upstream the plan runs (a downstream method chains from
+        it, an upstream method that warm-starts continues it),
         ``context`` the options run before the upstream in the plan, ``then`` those run after the downstream and
         ``downstream_variant`` the adapted downstream the plan runs (trained against, or warm-started from); ``force`` publishes
         even a run that measures below the zoo entry it replaces."""
@@ -656,8 +658,10 @@ class SupportAdapter(Adapter):
         return self.upstream_job(pair, nearest_start_task(pair, SupportTask, model, good, min_competence=bar))
 
     def upstream_job(self, pair: PairToAdapt, task) -> TrainingJob:
-        """The upstream trained on ``task`` from where the plan starts it, warm-started if the method is."""
-        warm_start = pair.library.entry(pair.upstream.name).path / "model.zip" if self.warm_starts else None
+        """The upstream trained on ``task`` from where the plan starts it, warm-started if the method is: from the
+        adapted upstream the plan runs, if given, else the zoo's own."""
+        warm_start = (pair.library.entry(pair.upstream.name, pair.upstream_variant).path / "model.zip"
+                      if self.warm_starts else None)
         return option_job(pair.domain, pair.upstream.name, task=task, warm_start=warm_start, start=pair.upstream_start)
 
 

@@ -60,6 +60,11 @@ class RunReport:
         failed = [e for e in self.episodes if not first_pass_through(e, len(self.prediction.plan))]
         return sum(e.success for e in failed), len(failed)
 
+    def against_prediction(self) -> tuple[int, int]:
+        """(options launched though predicted to fail, because the plan had nothing else, that succeeded; launched)."""
+        launched = [e.steps[i].success for e in self.episodes for i in e.against_prediction]
+        return sum(launched), len(launched)
+
     def per_option(self) -> dict[str, dict]:
         """Success of each option over every time it was run (including after replanning)."""
         runs: dict[str, list[bool]] = {}
@@ -84,6 +89,7 @@ class RunReport:
                 "first_pass_prefix": self.first_pass_prefix(),
                 "per_option": self.per_option(),
                 "recovered_by_replanning": dict(zip(("successes", "of_first_pass_failures"), self.recovered())),
+                "launched_against_prediction": dict(zip(("successes", "of_launches"), self.against_prediction())),
                 "mean_replans": float(np.mean([e.replans for e in self.episodes])) if self.episodes else 0.0,
             },
         }

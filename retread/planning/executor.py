@@ -27,6 +27,8 @@ class EpisodeReport:
     steps: list[StepOutcome] = field(default_factory=list)
     replans: int = 0
     end_reason: str = ""
+    #: indices into ``steps`` of the options launched though predicted to fail, because the plan had nothing else
+    against_prediction: list[int] = field(default_factory=list)
 
 
 #: an option predicted to succeed less often than this from where the plan stands is not launched
@@ -36,8 +38,12 @@ MIN_COMPETENCE = 0.05
 class Executor:
     """Runs a task's plan episode by episode; before each option after the first it asks the option's competence model
     (:class:`~retread.composability.oracle.CompetenceModel`) whether it can succeed from the current state. One
-    predicted to fail (below ``min_competence``) is not launched blind: the executor replans, and ends the episode
-    when the plan from there starts with that same option again (nothing can recover)."""
+    predicted to fail (below ``min_competence``) is not launched blind: it is held back and the plan made again,
+    if the plan from here starts with another option. If it starts with the same one, holding it back would only
+    end the episode, so it is launched (counted in :attr:`EpisodeReport.against_prediction`): on Kinova3, places
+    predicted to succeed 0 % from cups tilted 20-50 degrees in the hand succeed about a quarter of the time.
+    The episode ends early where no option can run: the option that just failed at its very start (INIT false, or
+    a constraint broken on its first step, as by a tipped cup) is the one the plan from there starts with."""
 
     def __init__(self, library: Library, task: str, variants: dict[str, str | None] | None = None,
                  max_replans: int = DEFAULT_MAX_REPLANS,
@@ -69,22 +75,19 @@ class Executor:
     def run_episode(self, seed: int) -> EpisodeReport:
         report = EpisodeReport(seed, False)
         plan, start, step_seed = list(self.first_plan), OwnOrigin(), seed
-        held_back = ""  # the option last held back by :meth:`launch_check`
         while True:
             for step in plan:
                 if step.option not in self.policies:
                     raise RetreadError(f"plan step {step} has no trained option; run `retread train {step.option} --domain {self.domain.name}`")
                 why = "" if step_seed is not None else self.launch_check(step.option)
-                if why:
-                    if step.option == held_back:
-                        report.end_reason = f"{step.option}: {why}, and no other option can recover; ended early"
-                        return report
-                    held_back = step.option
+                if why and self._plan_from_here_starts_with() != step.option:
                     state = self.runner.sim.get_state()
                     features = self.runner.sim.features()
                     outcome = StepOutcome(step.option, False, "held back: " + why, 0, features, features, state)
                     report.steps.append(outcome)
                     break
+                if why:
+                    report.against_prediction.append(len(report.steps))
                 outcome = self.runner.run_option(step.option, self.policies[step.option], start=start, seed=step_seed)
                 start, step_seed = Continue(), None
                 report.steps.append(outcome)
@@ -107,6 +110,18 @@ class Executor:
                 report.success = True
                 report.end_reason = "goal"
                 return report
+            if plan[0].option == outcome.option and outcome.steps <= 1:
+                report.end_reason = (f"{outcome.option}: {outcome.reason} at its start, and the plan from here starts "
+                                     f"with it again: no option can run from this state; ended early")
+                return report
+
+    def _plan_from_here_starts_with(self) -> str | None:
+        """The first option of the plan from the simulator's current state (None: no plan, or nothing left to do)."""
+        try:
+            plan = htn.plan(self.task, self.facts())
+        except RetreadError:
+            return None
+        return plan[0].option if plan else None
 
     def close(self) -> None:
         self.runner.close()

@@ -416,9 +416,14 @@ def runs_section(domain: str) -> list[str]:
 def plans_section(library: Library) -> list[str]:
     ledger = PlanLedger(library)
     short = lambda o, v: f"{o}[`{library.entry(o, v).id}`]" if v and library.has(o, v) else (f"{o}[`{v}`]" if v else o)  # noqa: E731
+    def counts(plan: dict) -> str:
+        variants = {o: v for o, v in plan["plan"] if v}
+        if not ledger.lookup([o for o, _ in plan["plan"]], variants):
+            return "no (a policy changed)"
+        return "no (runs a partial entry)" if ledger.runs_partial(variants) else "yes"
+
     rows = [[" → ".join(short(o, v) for o, v in plan["plan"]), f"{ci(plan['measured'])} n={plan['measured']['n']}",
-             "yes" if ledger.lookup([o for o, _ in plan["plan"]], {o: v for o, v in plan["plan"] if v}) else "no (a policy changed)",
-             f"`{plan['command']}`"] for plan in ledger.plans()]
+             counts(plan), f"`{plan['command']}`"] for plan in ledger.plans()]
     if not rows:
         return []
     return [f"### Plans measured as a whole (`{rel(ledger.path)}`)", "",

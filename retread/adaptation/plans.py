@@ -57,6 +57,11 @@ class PlanLedger:
         options, variants = [o for o, _ in plan["plan"]], {o: v for o, v in plan["plan"] if v is not None}
         return plan["parents"] == plan_hashes(self.library, options, variants)
 
+    def runs_partial(self, variants: dict[str, str]) -> bool:
+        """Whether a plan with these variants runs a partial entry: kept for its measurements, never run as converged,
+        and not package data, so such a plan is measured but never chosen."""
+        return not all(self.library.entry(option, variant).manifest["converged"] for option, variant in variants.items())
+
     def measured(self, options: list[str]) -> list[tuple[dict[str, str], dict]]:
         """(variants, measured) of every plan running ``options`` whose policies are still the zoo's."""
         return [({o: v for o, v in plan["plan"] if v is not None}, plan) for plan in self.plans()

@@ -500,9 +500,8 @@ def measured_choice(model: PlanModel, variants: dict[str, str], reasons: list[st
         return variants
     # every plan still the zoo's counts, also one running an entry made in another plan's context (a place
     # fine-tuned after the zoo's lift, run after a fine-tuned lift): it was measured as it runs. Not one running a
-    # partial entry: those are kept for their measurements, never run as converged, and not package data
-    runnable = [(v, plan) for v, plan in ledger.measured(model.options)
-                if all(model.library.entry(o, variant).manifest["converged"] for o, variant in v.items())]
+    # partial entry
+    runnable = [(v, plan) for v, plan in ledger.measured(model.options) if not ledger.runs_partial(v)]
     best, plan = max(runnable, key=lambda vp: vp[1]["measured"]["rate"])
     if plan["measured"]["rate"] <= chosen["measured"]["rate"]:
         return variants

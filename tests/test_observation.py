@@ -16,7 +16,7 @@ from retread.skills.checkpoint import check_spaces, load_model
 from retread.skills.observation import LeadingObservation, is_leading_part, widen_observation
 from retread.skills.option import SB3Policy
 from retread.skills.training import train
-from tests.test_training import tiny_config
+from tiny import tiny_config
 
 EXTRA = 2  # values the grown observation appends
 
@@ -32,6 +32,11 @@ class Grown(gym.ObservationWrapper):
 
     def observation(self, observation):
         return np.append(observation, np.linspace(-0.5, 0.5, EXTRA)).astype(np.float32)
+
+
+def config(steps: int):
+    # never converges, so every run uses its whole budget and stops at a checkpoint
+    return tiny_config(get_domain("kinematic"), "lift", total_steps=steps, success_threshold=2.0, seed=3)
 
 
 def grown(job):
@@ -55,7 +60,7 @@ def test_leading_part_is_the_first_dimensions_with_their_bounds():
 
 def test_widened_model_acts_and_values_as_before(tmp_path, job):
     run = tmp_path / "run"
-    train(job, tiny_config(300, success_threshold=2.0), run, progress=False, log=lambda _: None)
+    train(job, config(300), run, progress=False, log=lambda _: None)
     narrow = load_model(run / "model.zip")
     wide_env = Grown(job.make_env("eval"))
     wide = widen_observation(load_model(run / "model.zip"), wide_env.observation_space)
@@ -81,8 +86,8 @@ def test_widened_model_acts_and_values_as_before(tmp_path, job):
 
 def test_a_run_resumes_on_the_observation_it_started_with(tmp_path, job):
     run = tmp_path / "run"
-    train(job, tiny_config(400, success_threshold=2.0), run, progress=False, log=lambda _: None)
-    resumed = train(grown(job), tiny_config(700, success_threshold=2.0), run, resume=True, progress=False,
+    train(job, config(400), run, progress=False, log=lambda _: None)
+    resumed = train(grown(job), config(700), run, resume=True, progress=False,
                     log=lambda _: None)
     assert resumed.steps == 700
     assert load_model(run / "model.zip").observation_space == job.make_env("eval").observation_space
@@ -90,9 +95,9 @@ def test_a_run_resumes_on_the_observation_it_started_with(tmp_path, job):
 
 def test_a_fine_tune_from_a_narrower_policy_widens_it(tmp_path, job):
     parent = tmp_path / "parent"
-    train(job, tiny_config(300, success_threshold=2.0), parent, progress=False, log=lambda _: None)
+    train(job, config(300), parent, progress=False, log=lambda _: None)
     child = tmp_path / "child"
     result = train(dataclasses.replace(grown(job), warm_start=parent / "model.zip"),
-                   tiny_config(300, success_threshold=2.0), child, progress=False, log=lambda _: None)
+                   config(300), child, progress=False, log=lambda _: None)
     assert result.steps == 300
     assert load_model(child / "model.zip").observation_space == Grown(job.make_env("eval")).observation_space

@@ -336,15 +336,15 @@ def adapt_cmd(
     upstream_variant: Optional[str] = typer.Option(None, help="the adapted upstream entry the plan runs, by its name or "
                                                               "its id (`retread zoo list`): a downstream method chains from "
                                                               "it, a warm-starting upstream method (rm-support-finetune, "
-                                                              "rm-suffix-finetune) continues it"),
+                                                              "rm-suffix-finetune, rm-suffix-refit) continues it"),
     downstream_variant: Optional[str] = typer.Option(None, help="the adapted downstream entry the plan runs, by its name or "
-                                                                "its id: rm-suffix-finetune trains against it, a warm-starting "
+                                                                "its id: rm-suffix-finetune and rm-suffix-refit train against it, a warm-starting "
                                                                 "downstream method (origin-finetune, chain-finetune) starts from it"),
     after: Optional[str] = typer.Option(None, help="the plan context: the options (or adapted entries, by name or id) run before UPSTREAM in the plan, "
                                                    "comma-separated, e.g. reach,grasp,lift: the adapter trains from where "
                                                    "the plan really leaves them"),
     then: Optional[str] = typer.Option(None, help="the options (or adapted entries, by name or id) run after DOWNSTREAM in the plan, "
-                                                  "comma-separated, e.g. place (rm-suffix-finetune: UPSTREAM is trained "
+                                                  "comma-separated, e.g. place (rm-suffix-finetune, rm-suffix-refit: UPSTREAM is trained "
                                                   "to end where they all succeed)"),
     measure_episodes: int = typer.Option(DEFAULT_MEASURE_EPISODES, help="episodes to measure pair success before and after"),
     force: bool = typer.Option(False, help="publish even an adaptation that measures below the zoo entry it replaces"),

@@ -506,8 +506,17 @@ def page() -> str:
         for section in (zoo_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
                         unfinished_section(library), plans_section(library), runs_section(domain), protocol_section(domain), calibration_section(domain),
                         speed_section(domain)):
-            lines += section
+            lines += with_ids("\n".join(section), library).splitlines()
     return "\n".join(lines).rstrip() + "\n"
+
+
+def with_ids(text: str, library: Library) -> str:
+    """``text`` with each adapted entry's long name (which holds its whole lineage, hundreds of characters) replaced
+    by its short id, which every command and ``--variants`` accepts in its place (``retread zoo list`` maps them)."""
+    names = sorted((e.name for e in library.entries() if e.id != e.name), key=len, reverse=True)
+    for name in names:
+        text = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", short_id(name), text)
+    return text
 
 
 def with_headline(readme: str) -> str:

@@ -210,3 +210,42 @@ def test_the_suffix_method_is_trained_against_the_adapted_downstream_the_plan_ru
     assert adapter.variant("lift", "carry", None, None, then) != against.variant
     with pytest.raises(RetreadError, match="--downstream-variant"):
         get_adapter("rm-support-finetune").adapt(library, "lift", "carry", 400, downstream_variant=carry, log=lambda _: None)
+
+
+def _refit_run(library, budget):
+    return get_adapter("rm-suffix-refit").adapt(library, "lift", "carry", budget, then=(("place", None),),
+                                                measure_episodes=3, log=lambda _: None)
+
+
+def _refits(library, variant):
+    with np.load(adaptation_run_dir(library.domain, variant, 0) / "suffix_refits.npz") as saved:
+        return {key: saved[key] for key in ("steps", "starts", "success")}
+
+
+@needs_zoo
+def test_the_refit_method_refits_f_k_on_live_runs_at_every_evaluation_and_a_resume_refits_the_same(library, tmp_path,
+                                                                                                    monkeypatch):
+    """Every evaluation runs the upstream as it now is and the rest of the plan after it, keeps where those runs
+    started the downstream (and whether the rest succeeded), and judges by how many runs all succeeded; a run resumed
+    from its checkpoint refits F_k on the same runs, and goes on exactly as a straight run does."""
+    from retread.adaptation.adapters import REFIT_ROLLOUTS
+
+    monkeypatch.setattr(get_adapter("rm-suffix-refit"), "bar", 2.0)  # never converges: every evaluation is run
+    partial = _refit_run(library, 400)
+    assert not partial.converged and partial.variant == "lift__rm-suffix-refit__lift-carry-place"
+    first = _refits(library, partial.variant)
+    assert set(first["steps"]) == {0, 200, 400}  # the warm start as it is, then every evaluation
+    assert all((first["steps"] == s).sum() <= REFIT_ROLLOUTS for s in (0, 200, 400))
+    assert len(first["starts"]) == len(first["success"]) > 0
+    assert all(0.0 <= rate <= 1.0 for _, rate in partial.curve)
+    resumed = _refits(library, _refit_run(library, 800).variant)
+    assert set(resumed["steps"]) <= {0, 200, 400, 600, 800}  # an evaluation whose runs never reached carry adds none
+    assert all(np.array_equal(resumed[k][resumed["steps"] <= 400], first[k]) for k in first)
+
+    monkeypatch.chdir(tmp_path / "zoo")  # a straight run elsewhere, in another copy of the zoo
+    straight_zoo = tmp_path / "straight"
+    for option in OPTIONS:
+        shutil.copytree(SHIPPED / option, straight_zoo / option)
+    straight_library = Library.of("kinematic", zoo=straight_zoo)
+    straight = _refits(straight_library, _refit_run(straight_library, 800).variant)
+    assert all(np.array_equal(straight[k], resumed[k]) for k in resumed)

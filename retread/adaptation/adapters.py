@@ -15,6 +15,8 @@
 - ``rm-suffix-finetune`` (ours) o_i warm-started, still stopped at its TERM, paid there in proportion to how often
                             the rest of the plan (o_j and the options after it, ``then``) succeeds from where it
                             ends, as rollouts of the plan measure it (F_k, :mod:`feasibility`)
+- ``rm-suffix-refit`` (ours)  the same, with F_k refitted on live runs of the plan at every evaluation, which
+                            also judge it (T-STAR's alternation)
 
 The adapted option is stored in the zoo like an independent one, with a
 manifest naming method, pair, budget, samples and parent hashes; asking again
@@ -57,7 +59,7 @@ from retread.registrations import remember
 from retread.skills.features import FeatureView
 from retread.skills.io import exclusive_dir, write_json_atomic, write_npz_atomic
 from retread.skills.option import TERM_BONUS
-from retread.skills.training import TrainingJob, TrainResult, has_checkpoint, train
+from retread.skills.training import Judge, TrainingJob, TrainResult, has_checkpoint, train
 from retread.skills.zoo import ZooEntry, adapted_dir, publish, read_entry
 from retread.stats import rate_with_interval, wilson_interval
 
@@ -117,6 +119,9 @@ CHAIN_SUCCESS = 0.98
 HELD_OUT = 0.3
 # its context rollouts: ~700 starts to train from and ~300 held out, so the 200-episode confirmation redraws few
 CHAIN_ROLLOUTS = 1000
+# rm-suffix-refit: live runs of the plan an evaluation judges by and refits F_k on (a confirmation runs more)
+REFIT_ROLLOUTS = 60
+REFITS_FILE = "suffix_refits.npz"
 
 
 def context_names(context: Context) -> list[str]:
@@ -186,9 +191,8 @@ class PairToAdapt:
     pools: StartPools | None = None  # set by :meth:`Adapter.prepare` before anything is measured or trained
     then: Context | None = None
     downstream_variant: str | None = None  # the adapted downstream the plan runs (uses_downstream_variant)
-    # set by a method that plans ahead: F_k of the downstream and ``then``, the plan's downstream starts to end at, and
-    # its bar on the mean of success x F_k where the upstream ends
-    suffix: "tuple[SuffixFeasibility, FeatureView, float] | None" = None
+    suffix: "SuffixFit | None" = None  # set by a method that plans ahead
+    run_dir: Path | None = None  # where the run keeps what it rolls out (set by :meth:`Adapter.prepare`)
 
     @property
     def domain(self):
@@ -305,6 +309,7 @@ class Adapter(ABC):
     in_context = False
     context_rollouts = CONTEXT_ROLLOUTS  # prefix runs its start states come from
     failure_penalty = 0.0  # what a violation costs the learner beyond the option's reward (TrainConfig.failure_penalty)
+    eval_episodes = 0  # episodes an evaluation runs at least (beyond the YAML's eval_episodes)
 
     @property
     def uses_downstream_variant(self) -> bool:
@@ -325,6 +330,7 @@ class Adapter(ABC):
 
     def prepare(self, pair: PairToAdapt, run_dir: Path, episodes: int, log=print) -> None:
         """Roll out (or read back) what the run measures and trains from, before either."""
+        pair.run_dir = run_dir
         pair.pools = pair.start_pools(run_dir, self.retrains, episodes, log)
 
     def variant(self, upstream: str, downstream: str, upstream_variant: str | None = None,
@@ -394,6 +400,7 @@ class Adapter(ABC):
             bar = self.success_bar(pair)
             config.success_threshold = config.success_threshold if bar is None else bar
             config.failure_penalty = max(config.failure_penalty, self.failure_penalty)
+            config.eval_episodes = max(config.eval_episodes, self.eval_episodes)
             before = self._pair_quality(pair, library, upstream, downstream, None, measure_episodes, seed)
             log(f"adapting {upstream} → {downstream} with {self.name}: training {self.retrains} option in {run_dir}")
             result = TrainResult.from_run(run_dir)
@@ -678,6 +685,18 @@ class SupportFinetuneAdapter(SupportAdapter):
     name, warm_starts = "rm-support-finetune", True
 
 
+@dataclass
+class SuffixFit:
+    """What a method that plans ahead is trained against: F_k of the downstream and the options after it, the plan's
+    downstream starts it is fitted on (``starts``) and those where it is high (``good``, which shaping aims for),
+    and the bar on the mean of success x F_k where the upstream ends."""
+
+    feasibility: SuffixFeasibility
+    starts: FeatureView
+    good: FeatureView
+    bar: float
+
+
 class SuffixFinetuneAdapter(SupportFinetuneAdapter):
     """RM-Suffix-finetune (ours): the upstream warm-started and fine-tuned to end where the rest of the plan succeeds."""
 
@@ -697,19 +716,88 @@ class SuffixFinetuneAdapter(SupportFinetuneAdapter):
             raise RetreadError(f"the rest of the plan succeeds about as often ({feasibility.rate:.0%}) from wherever "
                                f"{pair.upstream.name} leaves {pair.downstream.name}: ending elsewhere would not help; "
                                "repair a later pair first")
-        log(f"  {pair.upstream.name} is trained to end where F_{pair.downstream.name} is high: its bar, the mean of "
-            f"success x F_{pair.downstream.name} where it ends, is {bar:.2f} (now {feasibility.rate:.2f} in the plan)")
-        pair.suffix = (feasibility, starts.layout.view(starts.array[scores >= bar]), bar)
+        pair.suffix = SuffixFit(feasibility, starts, starts.layout.view(starts.array[scores >= bar]), bar)
+        self.log_aim(pair, log)
+
+    def log_aim(self, pair: PairToAdapt, log) -> None:
+        up, down, fit = pair.upstream.name, pair.downstream.name, pair.suffix
+        log(f"  {up} is trained to end where F_{down} is high: its bar, the mean of success x F_{down} where it ends, "
+            f"is {fit.bar:.2f} (now {fit.feasibility.rate:.2f} in the plan)")
 
     def success_bar(self, pair):
-        return pair.suffix[2]
+        return pair.suffix.bar
+
+    def suffix_task(self, pair: PairToAdapt) -> SuffixBonusTask:
+        return nearest_start_task(pair, SuffixBonusTask, pair.suffix.feasibility, pair.suffix.good)
 
     def job(self, pair):
-        feasibility, good, _ = pair.suffix
-        task, layout = nearest_start_task(pair, SuffixBonusTask, feasibility, good), pair.domain.layout
+        task, layout = self.suffix_task(pair), pair.domain.layout
         job = self.upstream_job(pair, task)
         job.score = lambda e: task.predicted(layout.view(e.end_features)) if e.success else 0.0
         return job
+
+
+class SuffixRefitAdapter(SuffixFinetuneAdapter):
+    """RM-Suffix-refit (ours): rm-suffix-finetune whose F_k is refitted on live runs of the plan as the upstream learns."""
+
+    # F_k fitted once is judged where the plan's rollouts went before training, and a policy that learns to end
+    # elsewhere finds where it is wrong: twice on Kinova3 (carry -> place fell 82.5 -> 69.0 % while F_place predicted
+    # 89 %; reach -> grasp 97.5 -> 88.5 %). So, as T-STAR alternates its discriminator with the policies, every
+    # evaluation runs the upstream as it now is and the rest of the plan after it, refits F_k on those runs too
+    # (:class:`SuffixJudge`), and judges the upstream by how often they all succeed, not by F_k.
+    name, eval_episodes = "rm-suffix-refit", REFIT_ROLLOUTS
+    bar = SUPPORTED  # of the live runs of the upstream and the rest of the plan, how many must all succeed
+
+    def log_aim(self, pair, log):
+        super().log_aim(pair, log)
+        log(f"  judged instead by live runs of {pair.upstream.name} and the rest of the plan at every evaluation, "
+            f"which F_{pair.downstream.name} is refitted on: its bar is {self.bar:.0%} of those runs succeeding")
+
+    def success_bar(self, pair):
+        return self.bar
+
+    def job(self, pair):
+        task = self.suffix_task(pair)
+        job = self.upstream_job(pair, task)
+        job.judge = SuffixJudge(pair, task, pair.run_dir / REFITS_FILE)
+        return job
+
+
+class SuffixJudge(Judge):
+    """Judges the upstream by live runs of it and the rest of the plan from where the plan starts it, and refits the
+    task's F_k on where each run started the downstream and whether the rest succeeded; the runs are kept in
+    ``file`` (with the step they were made at and the rest of the plan's hashes), so a resume refits the same F_k."""
+
+    def __init__(self, pair: PairToAdapt, task: SuffixBonusTask, file: Path):
+        self.pair, self.task, self.file = pair, task, file
+        rest = [(pair.downstream.name, pair.downstream_variant), *(pair.then or ())]
+        self.rest, self.made_from = pair.policies(rest), pair.made_from(rest)
+        self.steps, self.starts, self.success = np.zeros(0, dtype=int), np.zeros((0, pair.domain.layout.size)), np.zeros(0, dtype=bool)
+
+    def __call__(self, policy, episodes, seed, steps):
+        pair = self.pair
+        outcomes = measure_chain(pair.domain, [(pair.upstream.name, policy), *self.rest], episodes, seed,
+                                 pair.upstream_start)
+        starts, success = suffix_samples(outcomes, 1)
+        if len(starts):
+            self.steps = np.concatenate([self.steps, np.full(len(starts), steps)])
+            self.starts, self.success = np.vstack([self.starts, starts]), np.concatenate([self.success, success])
+            write_npz_atomic(self.file, steps=self.steps, starts=self.starts, success=self.success, made_from=self.made_from)
+            self._refit()
+        return float(np.mean([o.success for o in outcomes]))
+
+    def restore(self, steps):
+        saved = saved_rollouts(self.file, self.made_from)
+        if saved is not None:
+            kept = saved["steps"] <= steps
+            self.steps, self.starts, self.success = saved["steps"][kept], saved["starts"][kept], saved["success"][kept]
+            self._refit()
+
+    def _refit(self) -> None:
+        fit, layout = self.pair.suffix, self.pair.downstream.layout
+        starts = np.vstack([fit.starts.array, self.starts])
+        success = np.concatenate([fit.feasibility.success.astype(bool), self.success])
+        self.task.model = SuffixFeasibility(self.pair.domain.oracle_embedding(layout.view(starts)), success)
 
 
 ADAPTERS: dict[str, Adapter] = {
@@ -724,6 +812,7 @@ ADAPTERS: dict[str, Adapter] = {
         SupportAdapter(),
         SupportFinetuneAdapter(),
         SuffixFinetuneAdapter(),
+        SuffixRefitAdapter(),
     )
 }
 

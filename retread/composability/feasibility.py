@@ -10,9 +10,9 @@ plan's; T-STAR's initiation-set discriminator, Sequential Dexterity's transition
 The estimator is the oracle's relevance-weighted k-NN (:class:`~retread.composability.oracle.SuccessModel`), not a
 logistic or MLP classifier: what decides a suffix is often an offset either side of a target (a tilt, a grasp
 height), which a linear boundary cannot draw, a few hundred rollouts are too few to fit a network reliably, and
-the relevance weights keep a decisive dimension from being outvoted by the many that do not matter. It is fitted
-once, on where the current upstream ends; a policy that learns to end far from every rollout is judged by the
-nearest ones (refitting on its new ends, as T-STAR alternates, is not done).
+the relevance weights keep a decisive dimension from being outvoted by the many that do not matter. rm-suffix-finetune
+fits it once, on where the current upstream ends, so a policy that learns to end far from every rollout is judged by
+the nearest ones; rm-suffix-refit refits it on the upstream's new ends as it learns, as T-STAR alternates.
 """
 
 from __future__ import annotations

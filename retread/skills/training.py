@@ -32,6 +32,7 @@ import json
 import os
 import random
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -47,7 +48,7 @@ from retread.skills.features import FeatureLayout
 from retread.skills.io import (atomic_dir, exclusive_dir, recover_dir, sha256_file, write_bytes_atomic, write_json_atomic,
                                write_npz_atomic)
 from retread.skills.observation import LeadingObservation, width
-from retread.skills.option import SB3Policy
+from retread.skills.option import Policy, SB3Policy
 from retread.skills.rollout import Episode, episodes_set, merge_sets, rollout, success_rate
 from retread.skills.samples import SampleSet
 from retread.stats import rate_with_interval
@@ -58,6 +59,19 @@ PROBE_SEED_OFFSET = 40_000  # and from the result set's
 CHECKPOINT_PARTS = ("model.zip", "replay.pkl", "origin.npz", "episode.npz", "state.json")
 # parts a checkpoint travels without (git keeps neither): the resume is then not exact, and says so
 TRAVELS_WITHOUT = ("replay.pkl", "episode.npz")
+
+
+class Judge(ABC):
+    """An evaluation a job brings instead of rolling out its eval env. It may learn from what it sees (the suffix refit
+    method refits F_k on the live runs it judges by), so its state is its own to keep with the run:
+    :meth:`restore` brings it back to what it was at a checkpoint, which makes a resume exact."""
+
+    @abstractmethod
+    def __call__(self, policy: Policy, episodes: int, seed: int, steps: int) -> float:
+        """The rate (or mean score) the convergence bar is judged on, from ``episodes`` runs seeded from ``seed``."""
+
+    def restore(self, steps: int) -> None:
+        """Forget what was learnt after ``steps`` (a resume from a checkpoint taken there)."""
 
 
 @dataclass
@@ -72,6 +86,7 @@ class TrainingJob:
     # what an evaluation episode is worth toward the convergence bar (None: 1 if it succeeded, else 0); a result
     # method that grades where its option ends passes the grade, and its bar is then on the mean grade
     score: Callable[[Episode], float] | None = None
+    judge: Judge | None = None  # judges convergence instead of the eval env's episodes (and their score)
 
 
 @dataclass
@@ -286,6 +301,8 @@ class _Trainer:
             self.log(f"[{self.job.option}] {replay} is missing: resuming the policy with an empty replay buffer")
         self.recorder.load(SampleSet.load(folder / "origin.npz", kind="origin"))
         self.state = state
+        if self.job.judge is not None:
+            self.job.judge.restore(state["steps"])
         replayed = self._replay_episodes(model, folder / "episode.npz")
         if not replayed:
             model._last_obs = None  # SB3 resets the envs when learning starts
@@ -305,7 +322,9 @@ class _Trainer:
         return True
 
     # --- evaluation --------------------------------------------------------------
-    def evaluate(self, model, episodes: int, seed: int) -> float:
+    def evaluate(self, model, episodes: int, seed: int, steps: int) -> float:
+        if self.job.judge is not None:
+            return self.job.judge(SB3Policy(model), episodes, seed, steps)
         played = rollout(self.eval_env, SB3Policy(model), episodes, seed)
         return success_rate(played) if self.job.score is None else float(np.mean([self.job.score(e) for e in played]))
 
@@ -327,7 +346,7 @@ class _Trainer:
         """Periodic evaluation from the own origin; False once converged (confirmed on more episodes)."""
         cfg, model = self.config, self._model
         self.state["last_eval"] = steps
-        rate = self.evaluate(model, cfg.eval_episodes, seed=cfg.seed + 10_000 + steps)
+        rate = self.evaluate(model, cfg.eval_episodes, cfg.seed + 10_000 + steps, steps)
         self.state["curve"].append([steps, rate])
         self.log(f"[{self.job.option}] step {steps}: eval {'success' if self.job.score is None else 'score'} {rate:.1%} "
                  f"over {cfg.eval_episodes} episodes")
@@ -335,7 +354,7 @@ class _Trainer:
             self.state["best_success"] = rate
             self.save_best(model, steps)
         if rate >= cfg.success_threshold:
-            confirmed = self.evaluate(model, cfg.confirm_episodes, seed=cfg.seed + 20_000 + steps)
+            confirmed = self.evaluate(model, cfg.confirm_episodes, cfg.seed + 20_000 + steps, steps)
             # one decimal: 97.5 % of 200 would print as "98%" and read as a pass of the 98 % bar
             self.log(f"[{self.job.option}] confirm: {confirmed:.1%} over {cfg.confirm_episodes} episodes "
                      f"(bar {cfg.success_threshold:.1%})")

@@ -747,6 +747,7 @@ class SuffixRefitAdapter(SuffixFinetuneAdapter):
     # (:class:`SuffixJudge`), and judges the upstream by how often they all succeed, not by F_k.
     name, eval_episodes = "rm-suffix-refit", REFIT_ROLLOUTS
     bar = SUPPORTED  # of the live runs of the upstream and the rest of the plan, how many must all succeed
+    failure_penalty = TERM_BONUS  # judged by the plan, which a violation ends (as chain-finetune)
 
     def log_aim(self, pair, log):
         super().log_aim(pair, log)

@@ -27,4 +27,4 @@ reward_scale: 1.0
 seed: 0
 success_threshold: 0.9681097049387625
 torch_threads: 1
-total_steps: 60000
+total_steps: 140000

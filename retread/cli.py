@@ -244,6 +244,9 @@ def measure_plan_cmd(
                                                       "comma-separated; the zoo's own options elsewhere"),
     episodes: int = typer.Option(200),
     seed: int = typer.Option(0),
+    accept: bool = typer.Option(False, help="if the plan runs partial entries and measures clearly above every plan "
+                                            "`auto` may run (same --seed: a sign test over the runs), accept them: "
+                                            "they move to adapted/ and `auto` may run this plan"),
 ):
     """Measure TASK's plan as a whole (first pass, no replanning) and keep it in the zoo's plans.json: `repair` and
     `run --method auto` then prefer a plan measured higher over their predicted choice, when that one is measured too."""
@@ -266,8 +269,11 @@ def measure_plan_cmd(
     command = (f"retread measure-plan {task} --domain {library.domain.name}"
                + (f" --variants {','.join(f'{o}={v}' for o, v in chosen.items())}" if chosen else "")
                + f" --episodes {episodes} --seed {seed}")
-    PlanLedger(library).record(options, chosen, measured, seed, command)
+    ledger = PlanLedger(library)
+    ledger.record(options, chosen, measured, seed, command)
     console.print(f"{' → '.join(f'{o} ({chosen[o]})' if o in chosen else o for o in options)}: first pass {_interval(measured)}")
+    if accept:
+        ledger.accept(options, chosen, log=console.print)
 
 
 @app.command("train", cls=RegistryHelp)

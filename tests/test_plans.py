@@ -82,3 +82,54 @@ def test_a_broken_ledger_names_the_fix(library):
     (library.root / LEDGER).write_text("{not json")
     with pytest.raises(RetreadError, match="restore it from git or delete it"):
         PlanLedger(library).lookup(OPTIONS, {})
+
+
+def with_outcomes(outcomes: str) -> dict:
+    return measured(outcomes.count("1") / len(outcomes), len(outcomes)) | {"outcomes": outcomes}
+
+
+PARTIAL_CARRY = {"carry": "carry__rm-centroid__carry-place"}  # the kinematic zoo's: it missed its bar
+
+
+@needs_zoo
+def test_measured_runs_keep_each_runs_outcome(library):
+    got = measure_plan(library, OPTIONS, {}, 12, seed=5)
+    assert len(got["outcomes"]) == 12 and got["outcomes"].count("1") == round(got["rate"] * 12)
+
+
+@needs_zoo
+def test_a_plan_clearly_better_than_every_runnable_one_accepts_its_partial_entries(library):
+    """Measured from the same seeds, a sign test over the runs decides; an accepted entry moves to adapted/, says which
+    plan accepted it against which, and the chooser then runs that plan."""
+    from retread.adaptation.selection import PlanModel, measured_choice
+
+    ledger, entry = PlanLedger(library), library.entry("carry", PARTIAL_CARRY["carry"])
+    assert entry.path.parent.name == "partial" and ledger.runs_partial(PARTIAL_CARRY)
+    ledger.record(OPTIONS, {}, with_outcomes("1" * 150 + "0" * 50), 0, "retread measure-plan")
+    # 10 runs better, 5 worse: not clearly so
+    ledger.record(OPTIONS, PARTIAL_CARRY, with_outcomes("1" * 145 + "0" * 5 + "1" * 10 + "0" * 40), 0, "test")
+    assert ledger.accept(OPTIONS, PARTIAL_CARRY, log=lambda _: None) == [] and ledger.runs_partial(PARTIAL_CARRY)
+    # 30 runs better, 2 worse, on the same seeds
+    ledger.record(OPTIONS, PARTIAL_CARRY, with_outcomes("1" * 148 + "0" * 2 + "1" * 30 + "0" * 20), 0, "test")
+    assert ledger.accept(OPTIONS, PARTIAL_CARRY, log=lambda _: None) == [PARTIAL_CARRY["carry"]]
+    moved = library.entry("carry", PARTIAL_CARRY["carry"])
+    assert moved.path.parent.name == "adapted" and not moved.manifest["converged"]
+    assert moved.manifest["accepted"]["against"] == [[o, None] for o in OPTIONS]
+    assert not ledger.runs_partial(PARTIAL_CARRY)
+    model = PlanModel(library, predict("pick_place", "kinematic").pairs)
+    assert measured_choice(model, {}, []) == PARTIAL_CARRY
+    assert ledger.accept(OPTIONS, PARTIAL_CARRY) == []  # nothing partial left
+
+
+@needs_zoo
+def test_acceptance_needs_a_measured_rival_and_otherwise_compares_intervals(library):
+    ledger = PlanLedger(library)
+    ledger.record(OPTIONS, PARTIAL_CARRY, measured(0.9), 0, "test")
+    with pytest.raises(RetreadError, match="measure the auto plan first"):
+        ledger.accept(OPTIONS, PARTIAL_CARRY)
+    ledger.record(OPTIONS, {}, measured(0.86), 7, "test")  # other seeds: 0.85 is not above 0.86
+    assert ledger.accept(OPTIONS, PARTIAL_CARRY, log=lambda _: None) == []
+    ledger.record(OPTIONS, {}, measured(0.84), 7, "test")
+    assert ledger.accept(OPTIONS, PARTIAL_CARRY, log=lambda _: None) == [PARTIAL_CARRY["carry"]]
+    with pytest.raises(RetreadError, match="measure it first"):
+        ledger.accept(OPTIONS, {"carry": "carry__rm-density__carry-place"})

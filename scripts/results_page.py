@@ -300,7 +300,7 @@ def repairs_section(library: Library) -> list[str]:
     for m in adapted:
         adapter = get_adapter(m["method"])
         retrains = f"{m['option']}, {'warm start' if adapter.warm_starts else 'from scratch'}"
-        rows.append([pair_label(library, m), m["method"], retrains, f"{spent(m):,}", "yes" if m["converged"] else "no (partial, not used)",
+        rows.append([pair_label(library, m), m["method"], retrains, f"{spent(m):,}", "yes" if m["converged"] else "no (accepted by its plan)" if m.get("accepted") else "no (partial, not used)",
                      f"{m['budget']:,}", f"{ci(m['before']['measured'])} n={m['before']['measured']['n']}",
                      f"{ci(m['after']['measured'])} n={m['after']['measured']['n']}", pct(m["after"]["predicted"]),
                      relative_to_origin(library, m), f"`{m['command']}`"])

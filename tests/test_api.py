@@ -70,12 +70,15 @@ def test_load_option_checks_hashes_and_builds_no_simulator_until_asked(monkeypat
         retread.load_option("kinematic", "reach", "grasp__origin-finetune__reach-grasp")
 
 
-def test_shipped_adaptations_under_adapted_converged():
-    """The package ships adapted/; an adaptation that did not converge belongs under partial/ (not package data)."""
+def test_shipped_adaptations_under_adapted_converged_or_accepted():
+    """The package ships adapted/; an adaptation that did not converge, and that no measured plan accepted
+    (``retread measure-plan --accept``), belongs under partial/ (not package data)."""
+    from retread.adaptation.plans import usable
+
     for name in domains_module.domain_names():
         root = domains_module.get_domain(name).zoo_dir
         for manifest in sorted((root / "adapted").glob("*/manifest.json")):
-            if not json.loads(manifest.read_text())["converged"]:
+            if not usable(json.loads(manifest.read_text())):
                 pytest.fail(f"{manifest.parent} did not converge: `git mv {manifest.parent.relative_to(ROOT)} "
                             f"{(root / 'partial').relative_to(ROOT)}/`")
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import sqlite3
 import subprocess
 import sys
 from pathlib import Path
@@ -130,6 +131,17 @@ def protocol(domain: str):
     return load_report(path), meta
 
 
+def protocol_runs_auto_plan(domain: str) -> bool:
+    """Whether the evaluation ledger's ``auto`` rows ran the plan the whole-task run of ``auto`` runs (its entries)."""
+    run = read_json(run_path(domain, "auto"))
+    if run is None:
+        return True
+    current = {option: variant or option for option, variant in run["repair"]["variants"].items()}
+    with sqlite3.connect(ledger_path(domain)) as db:
+        stored = [json.loads(m) for (m,) in db.execute("SELECT DISTINCT models FROM episodes WHERE variant = 'auto'")]
+    return all(models[o]["entry"] == current.get(o, o) for models in stored for o in models)
+
+
 # --- the headline ----------------------------------------------------------------------------------------
 
 
@@ -152,7 +164,8 @@ def headline_rows(domain: str) -> list[tuple[str, dict[str, tuple[str, str]]]]:
         for method, variant in (("none", "independent"), ("auto", "auto")):
             if variant in report.variants:
                 r = report.row(variant, full)
-                cells[method] = (f"**{pct(r['mean'])} ± {100 * r['std']:.1f}** ({r['n_sets']} sets)",
+                earlier = " with an earlier plan" if method == "auto" and not protocol_runs_auto_plan(domain) else ""
+                cells[method] = (f"**{pct(r['mean'])} ± {100 * r['std']:.1f}** ({r['n_sets']} sets{earlier})",
                                  evaluate_command(domain, variant, r["n_sets"], meta))
         rows.append((f"the paper's protocol: the full sequence, {report.episodes_per_set} episodes per set, no replanning", cells))
     return rows
@@ -413,6 +426,29 @@ def runs_section(domain: str) -> list[str]:
                     "command"], rows)]
 
 
+def heldout_section(domain: str) -> list[str]:
+    """The whole task on seeds never used in development (``docs/figures/heldout-<domain>-<method>.json``)."""
+    rows, seeds = [], set()
+    for path in sorted(FIGURES.glob(f"heldout-{domain}-*.json")):
+        run = json.loads(path.read_text())
+        if run["domain"] != domain:
+            continue
+        seeds.add(run["seed"])
+        low, high = run["predicted_first_pass_interval"]
+        recovered = run["measured"]["recovered_by_replanning"]
+        rows.append([run["method"], f"{ci(run['measured']['task_success'])} n={run['measured']['task_success']['n']}",
+                     ci(run["measured"]["first_pass_prefix"][-1]),
+                     f"{pct(run['prediction']['predicted_success'])} [{100 * low:.1f}, {100 * high:.1f}]",
+                     f"{recovered['successes']} / {recovered['of_first_pass_failures']}", f"`{run['command']}`"])
+    if not rows:
+        return []
+    return ["### The whole task on held-out seeds", "",
+            f"Seeds from {', '.join(str(s) for s in sorted(seeds))} on, chosen once after the last training run and "
+            f"never used in development (`docs/figures/heldout-{domain}-<method>.json`).", "",
+            *table(["method", "task success (with replanning)", "first pass", "predicted first pass",
+                    "failures replanning recovered", "command"], rows)]
+
+
 def plans_section(library: Library) -> list[str]:
     ledger = PlanLedger(library)
     short = lambda o, v: f"{o}[`{library.entry(o, v).id}`]" if v and library.has(o, v) else (f"{o}[`{v}`]" if v else o)  # noqa: E731
@@ -504,7 +540,7 @@ def page() -> str:
         library = Library.of(domain)
         lines += [f"## {domain}", ""]
         for section in (zoo_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
-                        unfinished_section(library), plans_section(library), runs_section(domain), protocol_section(domain), calibration_section(domain),
+                        unfinished_section(library), plans_section(library), runs_section(domain), heldout_section(domain), protocol_section(domain), calibration_section(domain),
                         speed_section(domain)):
             lines += with_ids("\n".join(section), library).splitlines()
     return "\n".join(lines).rstrip() + "\n"

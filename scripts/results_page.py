@@ -406,16 +406,22 @@ def protocol_section(domain: str) -> list[str]:
             *table(header, rows), "Variants, the zoo entries they ran and the command:", "", *used, ""]
 
 
+def task_runs(domain: str, kind: str) -> list[dict]:
+    """The whole-task runs ``docs/figures/<kind>-<domain>-<method>.json`` of this domain, with their first cells: method,
+    task success, first pass."""
+    runs = [json.loads(path.read_text()) for path in sorted(FIGURES.glob(f"{kind}-{domain}-*.json"))]
+    runs = [run for run in runs if run["domain"] == domain]  # run-kinova3-door-*.json matches kinova3's pattern too
+    for run in runs:
+        success = run["measured"]["task_success"]
+        run["cells"] = [run["method"], f"{ci(success)} n={success['n']}", ci(run["measured"]["first_pass_prefix"][-1])]
+    return runs
+
+
 def runs_section(domain: str) -> list[str]:
     rows = []
-    for path in sorted(FIGURES.glob(f"run-{domain}-*.json")):
-        run = json.loads(path.read_text())
-        if run["domain"] != domain:  # run-kinova3-door-*.json matches kinova3's pattern too
-            continue
-        first_pass = run["measured"]["first_pass_prefix"][-1]
+    for run in task_runs(domain, "run"):
         variants = ", ".join(f"{o} = `{v}`" for o, v in run["repair"]["variants"].items()) or "-"
-        rows.append([run["method"], f"{ci(run['measured']['task_success'])} n={run['measured']['task_success']['n']}",
-                     ci(first_pass), pct(run["prediction"]["predicted_success"]), variants,
+        rows.append([*run["cells"], pct(run["prediction"]["predicted_success"]), variants,
                      f"{run['wall_time_s'] / 60:.1f} min", f"`{run['command']}`"])
     if not rows:
         return []
@@ -428,23 +434,19 @@ def runs_section(domain: str) -> list[str]:
 
 def heldout_section(domain: str) -> list[str]:
     """The whole task on seeds never used in development (``docs/figures/heldout-<domain>-<method>.json``)."""
-    rows, seeds = [], set()
-    for path in sorted(FIGURES.glob(f"heldout-{domain}-*.json")):
-        run = json.loads(path.read_text())
-        if run["domain"] != domain:
-            continue
-        seeds.add(run["seed"])
+    runs = task_runs(domain, "heldout")
+    if not runs:
+        return []
+    rows = []
+    for run in runs:
         low, high = run["predicted_first_pass_interval"]
         recovered = run["measured"]["recovered_by_replanning"]
-        rows.append([run["method"], f"{ci(run['measured']['task_success'])} n={run['measured']['task_success']['n']}",
-                     ci(run["measured"]["first_pass_prefix"][-1]),
-                     f"{pct(run['prediction']['predicted_success'])} [{100 * low:.1f}, {100 * high:.1f}]",
+        rows.append([*run["cells"], f"{pct(run['prediction']['predicted_success'])} [{100 * low:.1f}, {100 * high:.1f}]",
                      f"{recovered['successes']} / {recovered['of_first_pass_failures']}", f"`{run['command']}`"])
-    if not rows:
-        return []
+    seeds = ", ".join(str(s) for s in sorted({run["seed"] for run in runs}))
     return ["### The whole task on held-out seeds", "",
-            f"Seeds from {', '.join(str(s) for s in sorted(seeds))} on, chosen once after the last training run and "
-            f"never used in development (`docs/figures/heldout-{domain}-<method>.json`).", "",
+            f"Seeds from {seeds} on, chosen once after the last training run and never used in development "
+            f"(`docs/figures/heldout-{domain}-<method>.json`).", "",
             *table(["method", "task success (with replanning)", "first pass", "predicted first pass",
                     "failures replanning recovered", "command"], rows)]
 

@@ -11,8 +11,8 @@ voids it.
 A partial entry (one that missed its adapter's bar within its budget) is never run, unless the plan is the unit
 that accepts it: ``retread measure-plan --accept`` moves a measured plan's partial entries to ``adapted/`` when that
 plan is clearly better than every plan the chooser may run (:func:`clearly_better`). Kinova3's place held to 96.8 %
-in its context and carry to 90 % of live runs both missed their bars, and the plan running them measured 86 %
-against 77 %.
+in its context and carry to 90 % of live runs both missed their bars; the plan running them measured 86.0 %
+against 78.5 % for the best plan the chooser could run, on the same seeds.
 """
 
 from __future__ import annotations

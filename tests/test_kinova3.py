@@ -313,7 +313,27 @@ def test_carry_keeps_going_when_the_held_cup_dips_below_where_lift_stops(domain,
     assert not spec.holds("maintain", sunk_to(CARRY_MAINTAIN_HEIGHT - 0.005))  # down near the table
     released = sunk_to(LIFT_HEIGHT).array.copy()
     released[LAYOUT.slice("grasped")] = 0.0
+    assert spec.holds("maintain", view(released))  # a pad's contact lost for a step, the fingers still closed on it
+    released[LAYOUT.slice("gripper")] = 1.0
     assert not spec.holds("maintain", view(released))
+
+
+@pytest.mark.parametrize("option", ["lift", "carry"])
+def test_a_held_cup_stays_held_while_a_pad_contact_flickers(domain, sim, option):
+    """Fingers closed on the cup at the grip site hold it, contact or not; open, closed on nothing, or with the cup
+    slipped out of the hand, they do not."""
+    features = stage(domain, sim, option, np.random.default_rng(18))
+    spec = domain.spec(option)
+    flicker = features.copy()
+    flicker[LAYOUT.slice("grasped")] = 0.0
+    assert spec.holds("maintain", view(flicker))
+    for name, value in (("gripper", 1.0), ("gripper", 0.05)):
+        lost = flicker.copy()
+        lost[LAYOUT.slice(name)] = value
+        assert not spec.holds("maintain", view(lost))
+    slipped = flicker.copy()
+    slipped[LAYOUT.slice("cup_pos")][2] -= 0.03
+    assert not spec.holds("maintain", view(slipped))
 
 
 def test_place_is_trained_to_hold_the_cup_until_it_is_on_the_table(domain, sim):

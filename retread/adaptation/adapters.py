@@ -60,7 +60,7 @@ from retread.skills.features import FeatureView
 from retread.skills.io import exclusive_dir, write_json_atomic, write_npz_atomic
 from retread.skills.option import TERM_BONUS
 from retread.skills.training import Judge, TrainingJob, TrainResult, has_checkpoint, train
-from retread.skills.zoo import ZooEntry, adapted_dir, publish, read_entry
+from retread.skills.zoo import ZooEntry, adapted_dir, publish, read_entry, short_id
 from retread.stats import rate_with_interval, wilson_interval
 
 
@@ -134,8 +134,8 @@ def context_label(context: Context) -> str:
 
 
 def context_path(context: Context) -> str:
-    """In messages: ``reach → grasp → lift``."""
-    return " → ".join(context_names(context))
+    """In messages: ``reach → grasp-rm-suffix-refit-9496da → lift`` (an adapted entry by its id: names run long)."""
+    return " → ".join(short_id(name) for name in context_names(context))
 
 
 def as_context(value) -> Context | None:

@@ -61,6 +61,11 @@ CARRY_XY = 0.03  # carry TERM: cup within this of the target horizontally
 PLACE_XY = 0.04  # place TERM: cup on the table within this of the target
 PLACE_MAINTAIN_XY = 0.10  # place may not drift further than this from the target
 CARRY_MAINTAIN_HEIGHT = 0.05  # carry may not let the held cup sink below this above the table (half LIFT_HEIGHT)
+#: fingers closed on the cup stop at about half open (on nothing they close to 0); a cup within this of the grip
+#: site between fingers at least this open is in the hand even when a pad's contact flickers off for a step
+HELD_OPENING = 0.3
+IN_HAND_XY = 0.02
+IN_HAND_Z = 0.02
 GRASP_MAINTAIN_XY = 0.04
 GRASP_MAINTAIN_Z = 0.03
 

@@ -23,6 +23,9 @@ from retread.domains.kinova3.constants import (
     GRASP_MAINTAIN_XY,
     GRASP_MAINTAIN_Z,
     GRIPPER_OPEN,
+    HELD_OPENING,
+    IN_HAND_XY,
+    IN_HAND_Z,
     LIFT_HEIGHT,
     NEAR_XY,
     NEAR_Z,
@@ -194,16 +197,25 @@ def grasp_maintain(f):
     )
 
 
+def in_hand(f: FeatureView) -> np.ndarray:
+    """The cup is held: both pads touch it, or the fingers stand closed on it at the grip site. Pad contacts on the
+    cup's mesh flicker: measured in 200 runs of the repaired plan, 5 lifts and carries ended on a single step
+    without both contacts, the fingers still on the cup (opening 0.45-0.51, cup axis within 1 cm of the grip site)."""
+    h, dz = ee_to_grasp(f)
+    closed_on_cup = (f["gripper"] >= HELD_OPENING) & ~gripper_open(f) & (h <= IN_HAND_XY) & (np.abs(dz) <= IN_HAND_Z)
+    return grasped(f) | closed_on_cup
+
+
 def lift_maintain(f):
     """Keep hold of the cup while it rises (it leaves the table, so no table condition)."""
-    return holding(f)
+    return in_hand(f) & (cup_height(f) >= -ON_TABLE_TOL)
 
 
 def carry_maintain(f):
     """Keep hold of the cup, well clear of the table. INIT (``lifted``) would do it at the boundary lift's TERM stops
     on: measured in the repaired chain, 11 of 53 carries failed 2-5 steps in, the cup held, dipped 1-7 mm below
     LIFT_HEIGHT as the arm turned from rising to carrying."""
-    return grasped(f) & (cup_height(f) >= CARRY_MAINTAIN_HEIGHT)
+    return in_hand(f) & (cup_height(f) >= CARRY_MAINTAIN_HEIGHT)
 
 
 def place_maintain(f):

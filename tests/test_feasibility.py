@@ -230,7 +230,7 @@ def test_the_refit_method_refits_f_k_on_live_runs_at_every_evaluation_and_a_resu
     from its checkpoint refits F_k on the same runs, and goes on exactly as a straight run does."""
     from retread.adaptation.adapters import REFIT_ROLLOUTS
 
-    monkeypatch.setattr(get_adapter("rm-suffix-refit"), "bar", 2.0)  # never converges: every evaluation is run
+    monkeypatch.setattr(type(get_adapter("rm-suffix-refit")), "success_bar", lambda self, pair: 2.0)  # never converges
     partial = _refit_run(library, 400)
     assert not partial.converged and partial.variant == "lift__rm-suffix-refit__lift-carry-place"
     first = _refits(library, partial.variant)
@@ -249,3 +249,17 @@ def test_the_refit_method_refits_f_k_on_live_runs_at_every_evaluation_and_a_resu
     straight_library = Library.of("kinematic", zoo=straight_zoo)
     straight = _refits(straight_library, _refit_run(straight_library, 800).variant)
     assert all(np.array_equal(straight[k], resumed[k]) for k in resumed)
+
+
+def test_the_refit_bar_is_the_task_target_over_how_often_the_plan_gets_to_the_upstream():
+    """A 90 % task whose first options get 96 % of its runs to the upstream needs the rest at 93.75 %; the bar is never
+    below SUPPORTED (the first option: every run gets to it) nor above REFIT_MAX_BAR (a plan that rarely gets there)."""
+    from types import SimpleNamespace
+
+    from retread.adaptation.adapters import REFIT_MAX_BAR, SUPPORTED
+
+    refit = get_adapter("rm-suffix-refit")
+    bar = lambda prefix: refit.success_bar(SimpleNamespace(suffix=SimpleNamespace(prefix_success=prefix)))  # noqa: E731
+    assert bar(0.96) == pytest.approx(refit.target / 0.96)
+    assert bar(1.0) == SUPPORTED == refit.target
+    assert bar(0.5) == bar(0.0) == REFIT_MAX_BAR

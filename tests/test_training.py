@@ -156,6 +156,31 @@ def test_warm_start_uses_the_finetune_settings(tmp_path, job):
     assert model.lr_schedule(1.0) == pytest.approx(1e-5)
 
 
+def test_a_critic_warmup_moves_the_critics_and_not_the_policy(tmp_path, job):
+    """For its first ``critic_warmup`` steps a warm start updates only the critics: the policy acts as the parent did
+    while the critics learn the new reward; after them both learn."""
+    from dataclasses import replace
+
+    import torch
+
+    from retread.skills.checkpoint import load_model
+
+    parent = tmp_path / "parent"
+    train(job, tiny_config(300, success_threshold=2.0), parent, progress=False, log=lambda _: None)
+    warm = replace(job, warm_start=parent / "model.zip")
+
+    def trained(warmup, steps):
+        config = tiny_config(steps, success_threshold=2.0, finetune_kwargs={"learning_starts": 0, "critic_warmup": warmup})
+        train(warm, config, tmp_path / f"child-{warmup}-{steps}", progress=False, log=lambda _: None)
+        return load_model(tmp_path / f"child-{warmup}-{steps}" / "checkpoint" / "model.zip", config.algo).policy
+
+    before = load_model(parent / "model.zip", "SAC").policy
+    same = lambda a, b: all(torch.equal(x, y) for x, y in zip(a.parameters(), b.parameters()))  # noqa: E731
+    during = trained(200, 200)
+    assert same(during.actor, before.actor) and not same(during.critic, before.critic)
+    assert not same(trained(100, 200).actor, before.actor)
+
+
 def test_reprobe_replaces_only_the_probe_episodes(tmp_path):
     domain = get_domain("kinematic")
     shutil.copytree(domain.zoo_dir / "lift", tmp_path / "lift")

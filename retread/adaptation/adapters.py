@@ -50,7 +50,7 @@ from retread.adaptation.tasks import GoalPoseTask, SuffixBonusTask, SupportTask
 from retread.composability.feasibility import SuffixFeasibility
 from retread.composability.oracle import Oracle
 from retread.composability.sets import OptionRecord
-from retread.defaults import DEFAULT_MEASURE_EPISODES
+from retread.defaults import DEFAULT_MEASURE_EPISODES, DEFAULT_TARGET
 from retread.domains.base import Mixture, OwnOrigin, StatePool
 from retread.domains.chain import chain_end_states, measure_chain, suffix_samples
 from retread.domains.training import adaptation_run_dir, option_config, option_job
@@ -122,6 +122,9 @@ CHAIN_ROLLOUTS = 1000
 # rm-suffix-refit: live runs of the plan an evaluation judges by and refits F_k on (a confirmation runs more)
 REFIT_ROLLOUTS = 60
 REFITS_FILE = "suffix_refits.npz"
+# ... and its bar: the task's target over how often the plan reaches the upstream (a 90 % task whose first options
+# get 96 % of runs to grasp needs grasp and the rest at 94 %), at least SUPPORTED, at most REFIT_MAX_BAR
+REFIT_MAX_BAR = 0.98
 
 
 def context_names(context: Context) -> list[str]:
@@ -241,19 +244,22 @@ class PairToAdapt:
         write_npz_atomic(file, upstream_starts=starts, made_from=made_from, **rolled)
         return StartPools(starts, upstream_ends)
 
-    def suffix_feasibility(self, run_dir: Path, episodes: int, log=print) -> tuple[SuffixFeasibility, FeatureView]:
-        """F_k of the downstream and ``then``, and the downstream starts it is fitted on: from ``episodes`` runs of the
-        whole plan from its first option's origin, where the plan really starts the downstream and whether the rest of
-        it then succeeds; with nothing after the downstream, its own recorded episodes too (they sample the same
-        function, over its whole origin set). The runs are kept with the run (``suffix_rollouts.npz``, with the
-        policies' hashes) so that a resume fits the same F_k."""
+    def suffix_feasibility(self, run_dir: Path, episodes: int, log=print) -> tuple[SuffixFeasibility, FeatureView, float]:
+        """F_k of the downstream and ``then``, the downstream starts it is fitted on, and the share of the runs that
+        got to the upstream: from ``episodes`` runs of the whole plan from its first option's origin, where the plan
+        really starts the downstream and whether the rest of it then succeeds; with nothing after the downstream, its
+        own recorded episodes too (they sample the same function, over its whole origin set). The runs are kept with
+        the run (``suffix_rollouts.npz``, with the policies' hashes) so that a resume fits the same F_k."""
         chain = [*(self.context or ()), (self.upstream.name, self.upstream_variant),
                  (self.downstream.name, self.downstream_variant), *(self.then or ())]
         made_from = self.made_from(chain)
         file = run_dir / "suffix_rollouts.npz"
         saved = saved_rollouts(file, made_from, log)
+        if saved is not None and "prefix_success" not in saved:
+            log(f"{file} was rolled out before the runs reaching {self.upstream.name} were counted; rolling it out again")
+            saved = None
         if saved is not None:
-            starts, success = saved["downstream_starts"], saved["success"]
+            starts, success, prefix_success = saved["downstream_starts"], saved["success"], float(saved["prefix_success"])
         else:
             log(f"rolling out {episodes} runs of {context_path(chain)} for the suffix feasibility")
             outcomes = measure_chain(self.domain, self.policies(chain), episodes, self.seed + 556, self.plan_start(chain))
@@ -261,14 +267,16 @@ class PairToAdapt:
             if len(starts) == 0:
                 raise RetreadError(f"in {episodes} runs of {context_path(chain)} from its origin the plan never got "
                                    f"to {self.downstream.name}; repair the earlier pairs first")
-            write_npz_atomic(file, downstream_starts=starts, success=success, made_from=made_from)
+            prefix_success = float(np.mean([len(o.steps) > len(self.context or ()) for o in outcomes]))
+            write_npz_atomic(file, downstream_starts=starts, success=success, made_from=made_from,
+                             prefix_success=prefix_success)
         suffix = context_path(chain[len(self.context or ()) + 1:])
         log(f"  {len(starts)} runs reached {self.downstream.name}, {success.mean():.0%} of them finished {suffix}")
         if not self.then:  # the suffix is the downstream alone: its own episodes are samples of F_k too
             own = self.downstream.episodes
             starts, success = np.vstack([starts, own.features]), np.concatenate([success, own.extras["success"]])
         view = self.downstream.layout.view(starts)
-        return SuffixFeasibility(self.domain.oracle_embedding(view), success), view
+        return SuffixFeasibility(self.domain.oracle_embedding(view), success), view, prefix_success
 
     def made_from(self, chain: list[tuple[str, str | None]]) -> np.ndarray:
         """The policies' hashes a rollout of ``chain`` is kept with: another policy anywhere rolls it out again."""
@@ -689,12 +697,13 @@ class SupportFinetuneAdapter(SupportAdapter):
 class SuffixFit:
     """What a method that plans ahead is trained against: F_k of the downstream and the options after it, the plan's
     downstream starts it is fitted on (``starts``) and those where it is high (``good``, which shaping aims for),
-    and the bar on the mean of success x F_k where the upstream ends."""
+    the bar on the mean of success x F_k where the upstream ends, and how often the plan gets to the upstream."""
 
     feasibility: SuffixFeasibility
     starts: FeatureView
     good: FeatureView
     bar: float
+    prefix_success: float
 
 
 class SuffixFinetuneAdapter(SupportFinetuneAdapter):
@@ -709,14 +718,14 @@ class SuffixFinetuneAdapter(SupportFinetuneAdapter):
 
     def prepare(self, pair, run_dir, episodes, log=print):
         super().prepare(pair, run_dir, episodes, log)
-        feasibility, starts = pair.suffix_feasibility(run_dir, episodes, log)
+        feasibility, starts, prefix_success = pair.suffix_feasibility(run_dir, episodes, log)
         scores = feasibility.predict(pair.domain.oracle_embedding(starts))
         bar = min(SUPPORTED, float(np.quantile(scores, 1 - BEST_SHARE)))
         if bar < min(SUPPORTED, feasibility.rate + SUFFIX_GAIN):  # F_k is flat, and low: no end is much better
             raise RetreadError(f"the rest of the plan succeeds about as often ({feasibility.rate:.0%}) from wherever "
                                f"{pair.upstream.name} leaves {pair.downstream.name}: ending elsewhere would not help; "
                                "repair a later pair first")
-        pair.suffix = SuffixFit(feasibility, starts, starts.layout.view(starts.array[scores >= bar]), bar)
+        pair.suffix = SuffixFit(feasibility, starts, starts.layout.view(starts.array[scores >= bar]), bar, prefix_success)
         self.log_aim(pair, log)
 
     def log_aim(self, pair: PairToAdapt, log) -> None:
@@ -746,16 +755,19 @@ class SuffixRefitAdapter(SuffixFinetuneAdapter):
     # evaluation runs the upstream as it now is and the rest of the plan after it, refits F_k on those runs too
     # (:class:`SuffixJudge`), and judges the upstream by how often they all succeed, not by F_k.
     name, eval_episodes = "rm-suffix-refit", REFIT_ROLLOUTS
-    bar = SUPPORTED  # of the live runs of the upstream and the rest of the plan, how many must all succeed
+    target = DEFAULT_TARGET  # the task success the plan is repaired for
     failure_penalty = TERM_BONUS  # judged by the plan, which a violation ends (as chain-finetune)
 
     def log_aim(self, pair, log):
         super().log_aim(pair, log)
         log(f"  judged instead by live runs of {pair.upstream.name} and the rest of the plan at every evaluation, "
-            f"which F_{pair.downstream.name} is refitted on: its bar is {self.bar:.0%} of those runs succeeding")
+            f"which F_{pair.downstream.name} is refitted on: its bar is {self.success_bar(pair):.1%} of those runs "
+            f"succeeding (a {self.target:.0%} task, {pair.suffix.prefix_success:.1%} of the plan's runs get to "
+            f"{pair.upstream.name})")
 
     def success_bar(self, pair):
-        return self.bar
+        """Of the live runs of the upstream and the rest of the plan, the share that must all succeed."""
+        return min(REFIT_MAX_BAR, max(SUPPORTED, self.target / max(pair.suffix.prefix_success, 1e-9)))
 
     def job(self, pair):
         task = self.suffix_task(pair)

@@ -27,7 +27,9 @@ default:
   policy_kwargs:
     net_arch: [256, 256]
 
-reach: {}
+reach:
+  finetune_kwargs:
+    critic_warmup: 5000
 grasp: {}
 lift: {}
 carry: {}

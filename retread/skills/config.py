@@ -19,8 +19,9 @@ import yaml
 
 from retread.errors import MAX_EPISODES, MAX_SEED, MAX_STEPS, RetreadError, did_you_mean, finite, whole
 
-# the settings a warm start applies on top of algo_kwargs (see TrainConfig.finetune_kwargs)
-FINETUNED = ("learning_starts", "learning_rate")
+# the settings a warm start applies on top of algo_kwargs (see TrainConfig.finetune_kwargs); critic_warmup is ours:
+# the first that many steps of a warm start update the critics only, the policy acting as it was
+FINETUNED = ("learning_starts", "learning_rate", "critic_warmup")
 # SB3 constructor arguments the trainer sets itself: in algo_kwargs they would collide with its own
 _SET_BY_TRAINER = {"self", "policy", "env", "seed", "verbose", "device", "tensorboard_log", "policy_kwargs", "_init_setup_model"}
 _SET_BY_ALGORITHM = {"self", "observation_space", "action_space", "lr_schedule"}
@@ -82,6 +83,8 @@ class TrainConfig:
                 check(f"{source}: {key}", value, low, high)
             elif not isinstance(value, str if key == "algo" else dict):  # the *_kwargs are mappings
                 raise RetreadError(f"{source}: {key} must be {'a name' if key == 'algo' else 'a mapping of settings'}, got {value!r}")
+        if "critic_warmup" in data.get("finetune_kwargs", {}):  # SB3 checks its own settings, this one is ours
+            whole(f"{source}: finetune_kwargs: critic_warmup", data["finetune_kwargs"]["critic_warmup"], 0, MAX_STEPS)
         config = cls(**data)
         config.source = source
         return config

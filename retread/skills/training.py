@@ -329,6 +329,10 @@ class _Trainer:
         return success_rate(played) if self.job.score is None else float(np.mean([self.job.score(e) for e in played]))
 
     def on_step(self, steps: int) -> bool:
+        # SB3 trains after this call: the update at step ``steps`` moves the policy only once the warm-up is over
+        if self.critic_warmup and self.job.warm_start is not None:
+            for parameter in self._model.actor.parameters():
+                parameter.requires_grad_(steps > self.critic_warmup)
         if self._bar is not None:
             self._bar.update(self._task, completed=steps, success=self.recorder.recent_success())
         if steps - self.state["last_eval"] >= self.config.eval_every:
@@ -424,6 +428,12 @@ class _Trainer:
         if self.config.reward_scale != 1.0:
             env = TransformReward(env, lambda r, scale=self.config.reward_scale: r * scale)
         return _EpisodeTape(Monitor(env))
+
+    @property
+    def critic_warmup(self) -> int:
+        """Steps of a warm start that update the critics only. The parent's critics learned the parent's reward
+        (no failure penalty, no bonus from the rest of the plan): updated at once, the policy follows their errors."""
+        return int(self.config.finetune_kwargs.get("critic_warmup", 0))
 
     def _new_model(self, env):
         cfg = self.config

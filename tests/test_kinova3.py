@@ -318,6 +318,27 @@ def test_carry_keeps_going_when_the_held_cup_dips_below_where_lift_stops(domain,
     assert not spec.holds("maintain", view(released))
 
 
+@pytest.mark.parametrize("option", ["reach", "grasp"])
+def test_a_cup_a_finger_leans_past_upright_keeps_reach_and_grasp_going(domain, sim, option):
+    """Leaned past UPRIGHT_DEG but standing, the cup rights itself when the finger moves on: reach and grasp go on;
+    past STANDING_DEG they end. Neither INIT nor TERM accepts a leaning cup."""
+    from retread.domains.kinova3.constants import STANDING_DEG, UPRIGHT_DEG
+
+    features = stage(domain, sim, option, np.random.default_rng(19))
+    spec = domain.spec(option)
+
+    def leaned(degrees):
+        f = features.copy()
+        half = np.radians(degrees) / 2
+        f[LAYOUT.slice("cup_quat")] = [np.cos(half), np.sin(half), 0.0, 0.0]
+        return view(f)
+
+    between = leaned((UPRIGHT_DEG + STANDING_DEG) / 2)
+    assert spec.holds("maintain", leaned(0.0)) and spec.holds("maintain", between)
+    assert not spec.holds("init", between) and not spec.holds("term", between)
+    assert not spec.holds("maintain", leaned(STANDING_DEG + 2))
+
+
 @pytest.mark.parametrize("option", ["lift", "carry"])
 def test_a_held_cup_stays_held_while_a_pad_contact_flickers(domain, sim, option):
     """Fingers closed on the cup at the grip site hold it, contact or not; open, closed on nothing, or with the cup

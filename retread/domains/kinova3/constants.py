@@ -55,6 +55,8 @@ NEAR_XY = 0.02  # reach TERM: ee within this horizontally of the cup axis
 NEAR_Z = 0.015  # ... and within this vertically of the grasp point
 EE_DOWN_DEG = 30.0  # reach TERM: gripper approach axis within this of straight down
 UPRIGHT_DEG = 15.0  # "upright": cup axis within this of vertical
+#: "standing": a cup a finger leans past UPRIGHT_DEG, within this of vertical, rights itself when the finger moves on
+STANDING_DEG = 30.0
 ON_TABLE_TOL = 0.015  # "on the table": cup bottom within this of the table top
 LIFT_HEIGHT = 0.10  # lifted: cup bottom at least this above the table top
 CARRY_XY = 0.03  # carry TERM: cup within this of the target horizontally

@@ -32,6 +32,7 @@ from retread.domains.kinova3.constants import (
     ON_TABLE_TOL,
     PLACE_MAINTAIN_XY,
     PLACE_XY,
+    STANDING_DEG,
     UPRIGHT_DEG,
 )
 from retread.skills.features import FeatureLayout, FeatureView
@@ -60,6 +61,7 @@ OPTION_NAMES = ("reach", "grasp", "lift", "carry", "place")
 CARRY_HEIGHT = LIFT_HEIGHT + 0.02
 
 _COS_UPRIGHT = np.cos(np.radians(UPRIGHT_DEG))
+_COS_STANDING = np.cos(np.radians(STANDING_DEG))
 _COS_EE_DOWN = np.cos(np.radians(EE_DOWN_DEG))
 
 
@@ -133,6 +135,10 @@ def cup_upright(f: FeatureView) -> np.ndarray:
     return np.asarray(cup_axis_cos(f) >= _COS_UPRIGHT)
 
 
+def cup_standing(f: FeatureView) -> np.ndarray:
+    return np.asarray(cup_axis_cos(f) >= _COS_STANDING)
+
+
 def cup_on_table(f: FeatureView) -> np.ndarray:
     return np.abs(cup_height(f)) <= ON_TABLE_TOL
 
@@ -182,17 +188,20 @@ def reach_init(f):
 
 
 def reach_maintain(f):
-    """INIT without the gripper: closing it on the way is a mistake to undo, not a lost episode."""
-    return ~grasped(f) & cup_upright(f) & cup_on_table(f)
+    """INIT without the gripper (closing it on the way is a mistake to undo, not a lost episode), and the cup standing
+    rather than upright: measured in 200 runs of the repaired plan, 5 reaches ended the moment a finger leaned the cup
+    16-17 degrees; allowed to go on, 3 of them succeeded (TERM still needs it upright)."""
+    return ~grasped(f) & cup_standing(f) & cup_on_table(f)
 
 
 def grasp_maintain(f):
-    """Closing the gripper breaks ``near`` (gripper no longer open): stay around the cup instead."""
+    """Closing the gripper breaks ``near`` (gripper no longer open): stay around the cup instead, the cup standing (as
+    for reach: a closing finger leans it past upright before the other meets it)."""
     h, dz = ee_to_grasp(f)
     return (
         (h <= GRASP_MAINTAIN_XY)
         & (np.abs(dz) <= GRASP_MAINTAIN_Z)
-        & cup_upright(f)
+        & cup_standing(f)
         & (np.abs(cup_height(f)) <= GRASP_MAINTAIN_Z)
     )
 

@@ -271,7 +271,10 @@ def measure_plan_cmd(
                + f" --episodes {episodes} --seed {seed}")
     ledger = PlanLedger(library)
     ledger.record(options, chosen, measured, seed, command)
-    console.print(f"{' → '.join(f'{o} ({chosen[o]})' if o in chosen else o for o in options)}: first pass {_interval(measured)}")
+    from retread.skills.zoo import short_id
+
+    console.print(f"{' → '.join(f'{o} ({short_id(chosen[o])})' if o in chosen else o for o in options)}: "
+                  f"first pass {_interval(measured)}")
     if accept:
         ledger.accept(options, chosen, log=console.print)
 

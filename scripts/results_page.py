@@ -433,22 +433,24 @@ def runs_section(domain: str) -> list[str]:
 
 
 def heldout_section(domain: str) -> list[str]:
-    """The whole task on seeds never used in development (``docs/figures/heldout-<domain>-<method>.json``)."""
-    runs = task_runs(domain, "heldout")
+    """The whole task on seeds never used in development (``docs/figures/heldout-<domain>-<method>-<seed>.json``),
+    newest seed first: each seed is used once, and an earlier one stays as what it measured then."""
+    runs = sorted(task_runs(domain, "heldout"), key=lambda run: (-run["seed"], run["method"]))
     if not runs:
         return []
     rows = []
     for run in runs:
         low, high = run["predicted_first_pass_interval"]
         recovered = run["measured"]["recovered_by_replanning"]
-        rows.append([*run["cells"], f"{pct(run['prediction']['predicted_success'])} [{100 * low:.1f}, {100 * high:.1f}]",
-                     f"{recovered['successes']} / {recovered['of_first_pass_failures']}", f"`{run['command']}`"])
-    seeds = ", ".join(str(s) for s in sorted({run["seed"] for run in runs}))
+        rows.append([run["cells"][0], str(run["seed"]), *run["cells"][1:],
+                     f"{pct(run['prediction']['predicted_success'])} [{100 * low:.1f}, {100 * high:.1f}]",
+                     f"{recovered['successes']} / {recovered['of_first_pass_failures']}", run["note"],
+                     f"`{run['command']}`"])
     return ["### The whole task on held-out seeds", "",
-            f"Seeds from {seeds} on, chosen once after the last training run and never used in development "
-            f"(`docs/figures/heldout-{domain}-<method>.json`).", "",
-            *table(["method", "task success (with replanning)", "first pass", "predicted first pass",
-                    "failures replanning recovered", "command"], rows)]
+            f"Each seed range chosen once and never used in development "
+            f"(`docs/figures/heldout-{domain}-<method>-<seed>.json`).", "",
+            *table(["method", "seeds from", "task success (with replanning)", "first pass", "predicted first pass",
+                    "failures replanning recovered", "when", "command"], rows)]
 
 
 def plans_section(library: Library) -> list[str]:

@@ -357,6 +357,8 @@ def adapt_cmd(
                                                   "to end where they all succeed)"),
     measure_episodes: int = typer.Option(DEFAULT_MEASURE_EPISODES, help="episodes to measure pair success before and after"),
     force: bool = typer.Option(False, help="publish even an adaptation that measures below the zoo entry it replaces"),
+    target: float = typer.Option(DEFAULT_TARGET, help="the task success the plan is repaired for: rm-suffix-refit's bar "
+                                                      "is this over how often the plan gets to UPSTREAM"),
 ):
     """Adapt the pair UPSTREAM -> DOWNSTREAM with METHOD (cached in the zoo)."""
     from retread.adaptation.adapters import context_path, get_adapter, parse_context
@@ -368,7 +370,7 @@ def adapt_cmd(
     rest = parse_context(library, then, "--then") if then else None
     result = adapter.adapt(library, upstream, downstream, budget, seed=seed, upstream_variant=upstream_variant,
                            context=context, measure_episodes=measure_episodes, force=force, progress=sys.stdout.isatty(),
-                           then=rest, downstream_variant=downstream_variant)
+                           then=rest, downstream_variant=downstream_variant, target=target)
     state = "converged" if result.converged else "NOT converged (kept as partial, never used as converged)"
     console.print(f"{result.variant} (id {result.entry.id}): {state}, {result.samples} samples{' (cached)' if result.cached else ''}")
     for when in ("before", "after"):

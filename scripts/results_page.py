@@ -292,6 +292,50 @@ def relative_to_origin(library: Library, manifest: dict) -> str:
     return f"{ratio:.2f}×" if converged else f"≤ {ratio:.2f}× (Origin not converged in {samples:,})"
 
 
+def lineage(library: Library, option: str, variant: str) -> list[dict]:
+    """The manifests of an adapted entry and of each entry it was warm-started from, newest first (a method from
+    scratch, or the zoo's own option, ends it)."""
+    manifests = []
+    while variant:
+        manifest = library.entry(option, variant).manifest
+        manifests.append(manifest)
+        adapter = get_adapter(manifest["method"])
+        if not adapter.warm_starts:
+            break
+        variant = manifest.get("upstream_variant" if adapter.retrains == "upstream" else "downstream_variant")
+    return manifests
+
+
+def plan_samples_section(domain: str, library: Library) -> list[str]:
+    """What the repairs behind the plan ``auto`` runs cost: each entry and every entry it continues, against the
+    paper's Origin on the same pairs."""
+    run = read_json(run_path(domain, "auto"))
+    variants = {o: v for o, v in (run["repair"]["variants"] if run else {}).items() if v}
+    if not variants:
+        return []
+    rows, total, pairs = [], 0, {}
+    for option, variant in variants.items():
+        chain = lineage(library, option, variant)
+        samples = sum(spent(m) for m in chain)
+        total += samples
+        pairs[tuple(chain[0]["pair"])] = chain[0]
+        rows.append([option, " ← ".join(f"`{short_id(m['name'])}` {m['method']} {spent(m):,}" for m in chain), f"{samples:,}"])
+    origins = {pair: origin_samples(library, manifest) for pair, manifest in pairs.items()}
+    known = [o for o in origins.values() if o is not None]
+    origin_total = sum(samples for samples, _ in known)
+    origin_text = ", ".join(f"{up}→{down} {f'{o[0]:,}' + ('' if o[1] else ' (not converged)') if o else 'never run'}"
+                            for (up, down), o in origins.items())
+    ratio = (f"{total / origin_total:.2f}× the paper's Origin on the same pairs ({origin_text}"
+             + ("; an Origin that did not converge would need more, so the ratio is an upper bound" if any(not c for _, c in known) else "")
+             + ")") if known and len(known) == len(origins) else f"Origin on the same pairs: {origin_text}"
+    return ["### Samples behind the repaired plan", "",
+            f"Every adapted entry `retread run --method auto` runs (`docs/figures/run-{domain}-auto.json`), with the "
+            "entries it was warm-started from, in env steps (to convergence, else every step run). Runs that no entry "
+            "of the plan descends from are not counted.", "",
+            *table(["option", "entry ← the entry it continues", "samples"], rows),
+            f"Total: **{total:,}** env steps, {ratio}.", ""]
+
+
 # what a domain's manifests measured under an option definition it has since changed (each keeps what it measured)
 MEASURED_BEFORE = {
     "kinova3": "The pairs here that run carry were measured while carry's maintenance condition was its INIT (the cup at "
@@ -300,7 +344,11 @@ MEASURED_BEFORE = {
                "The whole-task runs and the calibration on this page were measured with the current condition. "
                "Every place here trained before place's training constraint (hold the cup until it is on the table; "
                "`place-chain-finetune-4d2a59` and those after it) lets go ~10 cm up and drops the cup, the zoo's own "
-               "place too; that is within place's definition, so what they measured stands.",
+               "place too; that is within place's definition, so what they measured stands. "
+               "Measurements made before 2026-12-24 ended a lift or carry the moment a pad's contact with the cup "
+               "flickered off for a step (lift and carry now keep hold while the fingers stand closed on it), and a "
+               "reach or grasp the moment a finger leaned the cup past 15 degrees (they now go on while it stands, "
+               "within 30 degrees).",
 }
 
 
@@ -544,7 +592,7 @@ def page() -> str:
         library = Library.of(domain)
         lines += [f"## {domain}", ""]
         for section in (zoo_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
-                        unfinished_section(library), plans_section(library), runs_section(domain), heldout_section(domain), protocol_section(domain), calibration_section(domain),
+                        unfinished_section(library), plans_section(library), plan_samples_section(domain, library), runs_section(domain), heldout_section(domain), protocol_section(domain), calibration_section(domain),
                         speed_section(domain)):
             lines += with_ids("\n".join(section), library).splitlines()
     return "\n".join(lines).rstrip() + "\n"

@@ -259,7 +259,9 @@ def test_the_refit_bar_is_the_task_target_over_how_often_the_plan_gets_to_the_up
     from retread.adaptation.adapters import REFIT_MAX_BAR, SUPPORTED
 
     refit = get_adapter("rm-suffix-refit")
-    bar = lambda prefix: refit.success_bar(SimpleNamespace(suffix=SimpleNamespace(prefix_success=prefix)))  # noqa: E731
-    assert bar(0.96) == pytest.approx(refit.target / 0.96)
-    assert bar(1.0) == SUPPORTED == refit.target
+    def bar(prefix, target=0.9):
+        return refit.success_bar(SimpleNamespace(target=target, suffix=SimpleNamespace(prefix_success=prefix)))
+
+    assert bar(0.96) == pytest.approx(0.9 / 0.96) and bar(0.96, target=0.93) == pytest.approx(0.93 / 0.96)
+    assert bar(1.0) == SUPPORTED == 0.9
     assert bar(0.5) == bar(0.0) == REFIT_MAX_BAR

@@ -196,6 +196,7 @@ class PairToAdapt:
     downstream_variant: str | None = None  # the adapted downstream the plan runs (uses_downstream_variant)
     suffix: "SuffixFit | None" = None  # set by a method that plans ahead
     run_dir: Path | None = None  # where the run keeps what it rolls out (set by :meth:`Adapter.prepare`)
+    target: float = DEFAULT_TARGET  # the task success the plan is repaired for (rm-suffix-refit's bar follows from it)
 
     @property
     def domain(self):
@@ -367,12 +368,15 @@ class Adapter(ABC):
               upstream_variant: str | None = None, context: Context | None = None,
               measure_episodes: int = DEFAULT_MEASURE_EPISODES,
               force: bool = False, log=print, progress: bool = False, then: Context | None = None,
-              downstream_variant: str | None = None) -> Adaptation:
+              downstream_variant: str | None = None, target: float = DEFAULT_TARGET) -> Adaptation:
         """Adapt the pair; ``upstream_variant`` is the adapted upstream the plan runs (a downstream method chains from
         it, an upstream method that warm-starts continues it),
         ``context`` the options run before the upstream in the plan, ``then`` those run after the downstream and
-        ``downstream_variant`` the adapted downstream the plan runs (trained against, or warm-started from); ``force`` publishes
-        even a run that measures below the zoo entry it replaces."""
+        ``downstream_variant`` the adapted downstream the plan runs (trained against, or warm-started from), ``target``
+        the task success the plan is repaired for (rm-suffix-refit's bar); ``force`` publishes even a run that measures
+        below the zoo entry it replaces."""
+        if not 0 < target <= 1:
+            raise RetreadError(f"--target {target} is not a task success rate; pass a number in (0, 1], e.g. --target 0.9")
         domain = library.domain
         # an id anywhere: the long name, which names, caches and manifests are keyed by
         upstream_variant, downstream_variant = library.variant_name(upstream_variant), library.variant_name(downstream_variant)
@@ -380,7 +384,7 @@ class Adapter(ABC):
         self.check_chain(upstream_variant, then, downstream_variant)
         pair = PairToAdapt(library, library.record(upstream, upstream_variant), library.record(downstream, downstream_variant),
                            seed, library.oracle(seed=seed), upstream_variant, context, then=then,
-                           downstream_variant=downstream_variant)
+                           downstream_variant=downstream_variant, target=target)
         against = (then, downstream_variant)  # what a method that plans ahead is trained against (or warm-started from)
         check_adjacent(pair)
         retrained = self.retrained(upstream, downstream)
@@ -419,7 +423,8 @@ class Adapter(ABC):
                 "upstream_variant": upstream_variant, "context": [list(c) for c in context] if context else None,
                 "then": [list(c) for c in then] if then else None, "downstream_variant": downstream_variant,
                 "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant, context, *against),
-                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context, *against),
+                "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context, *against)
+                + (f" --target {target:g}" if target != DEFAULT_TARGET else ""),
             }, force=force)
             earlier = adapted_dir(library.root, variant, not result.converged)  # published there before this resume
             if earlier.exists():
@@ -755,19 +760,18 @@ class SuffixRefitAdapter(SuffixFinetuneAdapter):
     # evaluation runs the upstream as it now is and the rest of the plan after it, refits F_k on those runs too
     # (:class:`SuffixJudge`), and judges the upstream by how often they all succeed, not by F_k.
     name, eval_episodes = "rm-suffix-refit", REFIT_ROLLOUTS
-    target = DEFAULT_TARGET  # the task success the plan is repaired for
     failure_penalty = TERM_BONUS  # judged by the plan, which a violation ends (as chain-finetune)
 
     def log_aim(self, pair, log):
         super().log_aim(pair, log)
         log(f"  judged instead by live runs of {pair.upstream.name} and the rest of the plan at every evaluation, "
             f"which F_{pair.downstream.name} is refitted on: its bar is {self.success_bar(pair):.1%} of those runs "
-            f"succeeding (a {self.target:.0%} task, {pair.suffix.prefix_success:.1%} of the plan's runs get to "
+            f"succeeding (a {pair.target:.0%} task, {pair.suffix.prefix_success:.1%} of the plan's runs get to "
             f"{pair.upstream.name})")
 
     def success_bar(self, pair):
         """Of the live runs of the upstream and the rest of the plan, the share that must all succeed."""
-        return min(REFIT_MAX_BAR, max(SUPPORTED, self.target / max(pair.suffix.prefix_success, 1e-9)))
+        return min(REFIT_MAX_BAR, max(SUPPORTED, pair.target / max(pair.suffix.prefix_success, 1e-9)))
 
     def job(self, pair):
         task = self.suffix_task(pair)

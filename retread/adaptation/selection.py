@@ -468,7 +468,8 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
         run_budget = library.entry(best.retrained, best.variant).manifest["budget"] if best.cached else budget - spent
         adaptation = best.adapter.adapt(library, best.pair.upstream, best.pair.downstream, run_budget, seed=seed,
                                         upstream_variant=best.upstream_variant, context=best.context, then=best.then,
-                                        downstream_variant=best.downstream_variant, measure_episodes=measure_episodes, log=log)
+                                        downstream_variant=best.downstream_variant, measure_episodes=measure_episodes,
+                                        target=target, log=log)
         out.adaptations.append(adaptation)
         if not adaptation.cached:
             spent += adaptation.samples

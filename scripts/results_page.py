@@ -498,7 +498,7 @@ def heldout_section(domain: str) -> list[str]:
             f"Each seed range chosen once and never used in development "
             f"(`docs/figures/heldout-{domain}-<method>-<seed>.json`).", "",
             *table(["method", "seeds from", "task success (with replanning)", "first pass", "predicted first pass",
-                    "failures replanning recovered", "when", "command"], rows)]
+                    "failures replanning recovered", "when", "command"], rows), ""]
 
 
 def plans_section(library: Library) -> list[str]:

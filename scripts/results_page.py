@@ -147,15 +147,19 @@ def protocol_runs_auto_plan(domain: str) -> bool:
 
 def headline_rows(domain: str) -> list[tuple[str, dict[str, tuple[str, str]]]]:
     """(what, {method: (value, the command that measured it)}) for the whole task and the paper's protocol."""
+    # the newest held-out seeds when there are any: development seeds were tuned on
+    heldout = sorted(task_runs(domain, "heldout"), key=lambda run: -run["seed"])
+    newest = {run["method"]: run for run in heldout if run["seed"] == heldout[0]["seed"]} if heldout else {}
     runs = {}
     for method in HEADLINE_METHODS:
-        run = read_json(run_path(domain, method))
+        run = newest.get(method) or read_json(run_path(domain, method))
         missing = f"python benchmarks/task_success.py --task {domain_task(domain)} --domain {domain} --method {method}"
         runs[method] = ((f"**{ci(run['measured']['task_success'])}** ({run['episodes']} episodes)", run["command"]) if run
                         else ("not measured yet", missing))
     # a domain whose whole task has no run yet (the door while its options train) gets no row, not a promise
     measured = any(read_json(run_path(domain, m)) for m in HEADLINE_METHODS)
-    rows = [(f"the whole task ({domain_task(domain)}), with replanning", runs)] if measured else []
+    seeds = f" on held-out seeds (from {heldout[0]['seed']})" if newest else ""
+    rows = [(f"the whole task ({domain_task(domain)}){seeds}, with replanning", runs)] if measured else []
     found = protocol(domain)
     if found is not None:
         report, meta = found
@@ -341,11 +345,11 @@ MEASURED_BEFORE = {
     "kinova3": "The pairs here that run carry were measured while carry's maintenance condition was its INIT (the cup at "
                "least LIFT_HEIGHT = 10 cm above the table), which ended a carry whose held cup dipped a millimetre below "
                "that, where lift hands it over; carry now keeps going while it holds the cup 5 cm clear of the table. "
-               "The whole-task runs and the calibration on this page were measured with the current condition. "
+               "The whole-task runs and the calibration on this page were measured with carry's current condition. "
                "Every place here trained before place's training constraint (hold the cup until it is on the table; "
                "`place-chain-finetune-4d2a59` and those after it) lets go ~10 cm up and drops the cup, the zoo's own "
                "place too; that is within place's definition, so what they measured stands. "
-               "Measurements made before 2026-12-24 ended a lift or carry the moment a pad's contact with the cup "
+               "Measurements made before 2026-12-24 (among them the paper's protocol and the calibration below) ended a lift or carry the moment a pad's contact with the cup "
                "flickered off for a step (lift and carry now keep hold while the fingers stand closed on it), and a "
                "reach or grasp the moment a finger leaned the cup past 15 degrees (they now go on while it stands, "
                "within 30 degrees).",

@@ -502,7 +502,7 @@ def heldout_section(domain: str) -> list[str]:
             f"Each seed range chosen once and never used in development "
             f"(`docs/figures/heldout-{domain}-<method>-<seed>.json`).", "",
             *table(["method", "seeds from", "task success (with replanning)", "first pass", "predicted first pass",
-                    "failures replanning recovered", "when", "command"], rows), ""]
+                    "failures replanning recovered", "when", "command"], rows)]
 
 
 def plans_section(library: Library) -> list[str]:
@@ -598,7 +598,8 @@ def page() -> str:
         for section in (zoo_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
                         unfinished_section(library), plans_section(library), plan_samples_section(domain, library), runs_section(domain), heldout_section(domain), protocol_section(domain), calibration_section(domain),
                         speed_section(domain)):
-            lines += with_ids("\n".join(section), library).splitlines()
+            text = with_ids("\n".join(section), library).strip("\n")
+            lines += [*text.splitlines(), ""] if text else []  # one blank line after each section
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -330,7 +330,8 @@ class _Trainer:
 
     def on_step(self, steps: int) -> bool:
         # SB3 trains after this call: the update at step ``steps`` moves the policy only once the warm-up is over
-        if self.critic_warmup and self.job.warm_start is not None:
+        # (a policy loaded after it, by a resume, learns as loaded)
+        if self.job.warm_start is not None and steps <= self.critic_warmup + 1:
             for parameter in self._model.actor.parameters():
                 parameter.requires_grad_(steps > self.critic_warmup)
         if self._bar is not None:

@@ -210,16 +210,24 @@ def repair_cmd(
     target: float = typer.Option(DEFAULT_TARGET, help="the predicted task success to reach"),
     budget: int = typer.Option(DEFAULT_REPAIR_BUDGET, help="env steps the whole plan's repairs may train for (0: only what the zoo has)"),
     seed: int = typer.Option(0),
+    workers: int = typer.Option(1, help="repairs trained at once: the best WORKERS of a round, each on its share of the "
+                                        "budget left; the one measured best is applied, the others kept in the zoo"),
+    backend: str = typer.Option("local", help="where those run with --workers 2 or more: local (process pool) or ray "
+                                              "(the zoo must be on a file system every node shares)"),
+    address: Optional[str] = typer.Option(None, help="Ray cluster address for --backend ray (default: start a local Ray)"),
 ):
     """Plan-level repair of TASK: retrain the weakest links of the whole plan until its predicted success reaches
     TARGET or BUDGET is spent; `run --method auto` then uses what it made, from the zoo."""
     from retread.adaptation.library import Library
     from retread.adaptation.selection import repair_plan
+    from retread.experiments.evaluation.backends import repair_jobs_runner
     from retread.planning.predict import predict
 
+    run_jobs = repair_jobs_runner(backend, workers, address)  # an unknown backend is refused before anything runs
     plan = predict(task, domain, seed=seed)
     library = Library.of(plan.domain)
-    fixes = repair_plan(library, plan.pairs, target=target, budget=budget, seed=seed, train=budget > 0, log=console.log)
+    fixes = repair_plan(library, plan.pairs, target=target, budget=budget, seed=seed, train=budget > 0, log=console.log,
+                        parallel=workers, run_jobs=run_jobs)
     console.print("plan: " + " → ".join(str(s) for s in plan.plan))
     for reason in fixes.reasons:
         console.print(f"repair {reason}")
@@ -372,7 +380,7 @@ def adapt_cmd(
                            context=context, measure_episodes=measure_episodes, force=force, progress=sys.stdout.isatty(),
                            then=rest, downstream_variant=downstream_variant, target=target)
     state = "converged" if result.converged else "NOT converged (kept as partial, never used as converged)"
-    console.print(f"{result.variant} (id {result.entry.id}): {state}, {result.samples} samples{' (cached)' if result.cached else ''}")
+    console.print(f"{result.variant} (id {result.entry.id}): {state}, {result.samples} samples{f' ({result.note})' if result.cached else ''}")
     for when in ("before", "after"):
         q = getattr(result, when)
         console.print(f"  {when:6s} predicted {_pct(q['predicted'])}  measured {_interval(q['measured'])}  ({q['verdict']})")

@@ -452,6 +452,53 @@ def test_the_plan_level_repair_trains_the_best_gain_per_sample_within_the_budget
 
 
 @needs_zoo
+def test_the_plan_level_repair_trains_the_best_repairs_of_a_round_at_once_and_applies_the_one_measured_best(tmp_path,
+                                                                                                           tiny,
+                                                                                                           monkeypatch):
+    """With two workers a round trains its two best repairs (by predicted gain per sample) of two different options,
+    on shares of the budget left; it applies one and keeps the other in the zoo; the same jobs run on a process pool
+    come back, in order, as the zoo's."""
+    from retread.adaptation.selection import AdaptJob, candidates, run_adapt_job
+    from retread.experiments.evaluation.backends import repair_jobs_runner
+    from retread.planning.predict import predict
+
+    import retread.adaptation.selection as selection
+
+    # each estimated at what a test can train, by a cost that still ranks them (a warm start is cheaper)
+    monkeypatch.setattr(selection, "estimated_cost", lambda library, adapter, pair: (
+        (400.0, "~400 (test)") if adapter.warm_starts else (600.0, "~600 (test)")))
+    library = _own_zoo(tmp_path)
+    pairs = predict("pick_place", DOMAIN).pairs
+    model = PlanModel(library, pairs)
+    now = float(np.prod([s.success for s in model.steps({})]))
+    ranked = sorted(candidates(model, {}, 10**9, True), key=lambda c: (c.success - now) / c.cost, reverse=True)
+    first = ranked[0]
+    second = next(c for c in ranked if c.retrained != first.retrained)
+    budget = int(first.cost + second.cost)
+    rounds: list[list[AdaptJob]] = []
+
+    def in_process(jobs):  # what a pool does, here, where the tiny config holds
+        rounds.append(jobs)
+        return [run_adapt_job(job, log=lambda _: None) for job in jobs]
+
+    fixed = repair_plan(library, pairs, target=0.99 * PlanModel(library, pairs).ceiling(), budget=budget, parallel=2,
+                        run_jobs=in_process, log=lambda _: None)
+    made = [(job.method, job.upstream, job.downstream) for job in rounds[0]]
+    assert made == [(c.adapter.name, c.pair.upstream, c.pair.downstream) for c in (first, second)]
+    assert sum(job.budget for job in rounds[0]) <= budget
+    assert sum(a.samples for a in fixed.adaptations if not a.cached) <= budget
+    assert sum("trained beside" in reason for reason in fixed.reasons) == 1
+    assert set(fixed.variants.values()) <= {a.variant for a in fixed.adaptations}
+
+    again = repair_jobs_runner("local", 2)(rounds[0])  # two spawned workers: each finds its repair in the zoo
+    assert [a.variant for a in again] == [a.variant for a in fixed.adaptations[:2]] and all(a.cached for a in again)
+    with pytest.raises(RetreadError, match="--workers 1 or more"):
+        repair_plan(library, pairs, parallel=0, log=lambda _: None)
+    with pytest.raises(RetreadError, match="unknown backend"):
+        repair_jobs_runner("slurm", 2)
+
+
+@needs_zoo
 def test_bad_input(library, tiny):
     with pytest.raises(RetreadError, match="did you mean 'origin'"):
         get_adapter("orign")

@@ -238,6 +238,10 @@ def test_the_refit_method_refits_f_k_on_live_runs_at_every_evaluation_and_a_resu
     assert all((first["steps"] == s).sum() <= REFIT_ROLLOUTS for s in (0, 200, 400))
     assert len(first["starts"]) == len(first["success"]) > 0
     assert all(0.0 <= rate <= 1.0 for _, rate in partial.curve)
+    assert partial.entry.manifest["target"] == 0.9  # its bar follows from the target, which the entry keeps
+    other_target = get_adapter("rm-suffix-refit").adapt(library, "lift", "carry", 400, then=(("place", None),),
+                                                        measure_episodes=3, log=lambda _: None, target=0.95)
+    assert other_target.cached and "made for a 90% task, not 95%" in other_target.note
     resumed = _refits(library, _refit_run(library, 800).variant)
     assert set(resumed["steps"]) <= {0, 200, 400, 600, 800}  # an evaluation whose runs never reached carry adds none
     assert all(np.array_equal(resumed[k][resumed["steps"] <= 400], first[k]) for k in first)

@@ -308,9 +308,21 @@ def trained_start(record: OptionRecord, variant: str | None) -> StatePool | None
     return StatePool(record.origin.states) if variant else None
 
 
+def check_target(target: float) -> None:
+    """A task success rate, as ``--target`` takes it."""
+    if not 0 < target <= 1:
+        raise RetreadError(f"--target {target} is not a task success rate; pass a number in (0, 1], e.g. --target 0.9")
+
+
+def made_for_target(manifest: dict) -> float:
+    """The task success an adapted entry was made for (entries from before the field: the default)."""
+    return manifest.get("target", DEFAULT_TARGET)
+
+
 class Adapter(ABC):
     name: str
     retrains: str  # "upstream" or "downstream"
+    aims_at_target = False  # True: its bar follows from the task's target, which its entries record (``target``)
     warm_starts = False  # True: continues the retrained option's own policy instead of starting from scratch
     plans_ahead = False  # True: trained against the options after the downstream too (``then``)
     # True (a downstream method): trained from where the plan's whole context and the upstream really leave it, reused
@@ -375,8 +387,7 @@ class Adapter(ABC):
         ``downstream_variant`` the adapted downstream the plan runs (trained against, or warm-started from), ``target``
         the task success the plan is repaired for (rm-suffix-refit's bar); ``force`` publishes even a run that measures
         below the zoo entry it replaces."""
-        if not 0 < target <= 1:
-            raise RetreadError(f"--target {target} is not a task success rate; pass a number in (0, 1], e.g. --target 0.9")
+        check_target(target)
         domain = library.domain
         # an id anywhere: the long name, which names, caches and manifests are keyed by
         upstream_variant, downstream_variant = library.variant_name(upstream_variant), library.variant_name(downstream_variant)
@@ -388,22 +399,27 @@ class Adapter(ABC):
         against = (then, downstream_variant)  # what a method that plans ahead is trained against (or warm-started from)
         check_adjacent(pair)
         retrained = self.retrained(upstream, downstream)
+        variant = self.variant(upstream, downstream, upstream_variant, context, *against)
+        cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context, *against)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)
         minimum = int(config.algo_kwargs.get("learning_starts", 100)) + config.eval_every
-        if budget < minimum:
+        if cached is None and budget < minimum:  # what is in the zoo is reused whatever it cost
             raise RetreadError(
                 f"a budget of {budget} steps cannot converge: training first collects {config.algo_kwargs.get('learning_starts', 100)} "
                 f"random steps and evaluates every {config.eval_every}; use --budget {minimum} or more"
             )
-        variant = self.variant(upstream, downstream, upstream_variant, context, *against)
-        cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context, *against)
         if cached is not None:
             m = cached.manifest
             # measured success is the manifest's; the prediction is today's oracle's (the one recorded may predate it)
             before, after = ({**m[when], **self._pair_quality(pair, library, upstream, downstream, v, None, seed)}
                              for when, v in (("before", None), ("after", variant)))
+            note = "reused from the zoo"
+            if self.aims_at_target and made_for_target(m) != target:
+                # one entry per pair and context: another target reuses it rather than train a second under its name
+                note += (f" (made for a {made_for_target(m):.0%} task, not {target:.0%}; move {cached.path} aside "
+                         f"to train it for this target)")
             return Adaptation(self.name, upstream, downstream, m["option"], variant, m["steps"], m["converged"], m["curve"],
-                              before, after, cached, cached=True, note="reused from the zoo",
+                              before, after, cached, cached=True, note=note,
                               upstream_variant=upstream_variant, context=context, then=then,
                               downstream_variant=downstream_variant)
         run_dir = adaptation_run_dir(domain, variant, seed)
@@ -425,6 +441,7 @@ class Adapter(ABC):
                 "budget": budget, "parents": self.parents(library, upstream, downstream, upstream_variant, context, *against),
                 "command": self.command(library, upstream, downstream, budget, seed, upstream_variant, context, *against)
                 + (f" --target {target:g}" if target != DEFAULT_TARGET else ""),
+                **({"target": target} if self.aims_at_target else {}),
             }, force=force)
             earlier = adapted_dir(library.root, variant, not result.converged)  # published there before this resume
             if earlier.exists():
@@ -761,6 +778,7 @@ class SuffixRefitAdapter(SuffixFinetuneAdapter):
     # (:class:`SuffixJudge`), and judges the upstream by how often they all succeed, not by F_k.
     name, eval_episodes = "rm-suffix-refit", REFIT_ROLLOUTS
     failure_penalty = TERM_BONUS  # judged by the plan, which a violation ends (as chain-finetune)
+    aims_at_target = True
 
     def log_aim(self, pair, log):
         super().log_aim(pair, log)

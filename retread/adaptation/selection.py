@@ -19,11 +19,12 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
-from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context, as_context, context_path,
-                                         context_suffixes, final, get_adapter)
+from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context, as_context, check_target,
+                                         context_path, context_suffixes, final, get_adapter)
 from retread.adaptation.library import Library
 from retread.adaptation.plans import PlanLedger
 from retread.composability.oracle import PairPrediction
@@ -428,8 +429,48 @@ def describe_candidate(c: Candidate, before: float) -> str:
             f"{before:.1%} → {c.success:.1%} ({c.pair.downstream} {source})")
 
 
+@dataclass(frozen=True)
+class AdaptJob:
+    """One repair to train, by name, so that another process (or machine) can run it: :func:`run_adapt_job`."""
+
+    domain: str
+    zoo: str | None  # None: the domain's shipped zoo
+    method: str
+    upstream: str
+    downstream: str
+    budget: int
+    seed: int
+    upstream_variant: str | None
+    context: Context | None
+    then: Context | None
+    downstream_variant: str | None
+    measure_episodes: int
+    target: float
+
+    @classmethod
+    def of(cls, library: Library, candidate: "Candidate", budget: int, seed: int, measure_episodes: int,
+           target: float) -> "AdaptJob":
+        return cls(library.domain.name, str(library.zoo) if library.zoo is not None else None, candidate.adapter.name,
+                   candidate.pair.upstream, candidate.pair.downstream, budget, seed, candidate.upstream_variant,
+                   candidate.context, candidate.then, candidate.downstream_variant, measure_episodes, target)
+
+
+def run_adapt_job(job: AdaptJob, library: Library | None = None, log=None) -> Adaptation:
+    """Train (or resume, or reuse from the zoo) one repair; a worker builds its own library, and prefixes its log."""
+    if library is None:
+        library = Library.of(job.domain, zoo=Path(job.zoo) if job.zoo else None)
+    if log is None:
+        label = f"[{job.method} {job.upstream}→{job.downstream}]"
+        log = lambda message: print(f"{label} {message}", flush=True)  # noqa: E731
+    return get_adapter(job.method).adapt(library, job.upstream, job.downstream, job.budget, seed=job.seed,
+                                         upstream_variant=job.upstream_variant, context=job.context, then=job.then,
+                                         downstream_variant=job.downstream_variant,
+                                         measure_episodes=job.measure_episodes, target=job.target, log=log)
+
+
 def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float = DEFAULT_TARGET, budget: int = DEFAULT_REPAIR_BUDGET,
-                seed: int = 0, train: bool = True, measure_episodes: int = 100, log=print) -> Repair:
+                seed: int = 0, train: bool = True, measure_episodes: int = 100, log=print, parallel: int = 1,
+                run_jobs=None) -> Repair:
     """Repair the plan whose adjacent pairs are ``pairs`` until its predicted success reaches ``target``.
 
     Greedy, weakest link first: each round applies the repair with the largest predicted gain in task success
@@ -437,9 +478,16 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
     with the largest predicted gain per sample among those to train (``train``), each trained in the whole plan's
     context within what is left of ``budget`` env steps. Stops at the target, when nothing raises the prediction
     or when the budget is spent; every decision goes into ``reasons``. With ``train``, a target above what the
-    options can reach (:meth:`PlanModel.ceiling`) is refused before anything is trained."""
-    if not 0 < target <= 1:
-        raise RetreadError(f"--target {target} is not a task success rate; pass a number in (0, 1], e.g. --target 0.9")
+    options can reach (:meth:`PlanModel.ceiling`) is refused before anything is trained.
+
+    ``parallel`` > 1 trains the best ``parallel`` repairs of a round at once, with ``run_jobs`` (a list of
+    :class:`AdaptJob` in, their :class:`Adaptation` out, in order: a process pool or a cluster), each on its share of
+    the budget left, and applies the one measured best; the others stay in the zoo, weighed in later rounds as the
+    cached repairs they now are. Each is made from the plan as it stands, since every repair of a chain is trained
+    after all the options before it: the parallel ones are alternatives, not parts, of one round."""
+    check_target(target)
+    if parallel < 1:
+        raise RetreadError(f"--workers {parallel}: a repair needs at least one worker; pass --workers 1 or more")
     out, model = Repair(), PlanModel(library, pairs, seed)
     ceiling = model.ceiling()
     if train and target > ceiling:
@@ -463,17 +511,31 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
         if best is None:
             out.reasons.append(_stop_reason(model, variants, now, target, budget, spent, train, seed, out))
             break
+        if best.cached:  # asked for with the budget it was made with
+            batch, budgets = [best], [library.entry(best.retrained, best.variant).manifest["budget"]]
+        else:
+            batch = round_batch(trainable, best, now, budget - spent, parallel)
+            total = sum(c.cost for c in batch)  # what is left of the budget, shared in proportion to the estimates
+            budgets = [int((budget - spent) * c.cost / total) for c in batch]
+        jobs = [AdaptJob.of(library, c, b, seed, measure_episodes, target) for c, b in zip(batch, budgets)]
+        if len(jobs) == 1 or run_jobs is None:
+            adaptations = [run_adapt_job(job, library, log) for job in jobs]
+        else:
+            log(f"training {len(jobs)} repairs at once: " + "; ".join(describe_candidate(c, now) for c in batch))
+            adaptations = run_jobs(jobs)
+        out.adaptations.extend(adaptations)
+        spent += sum(a.samples for a in adaptations if not a.cached)
+        if not all(a.cached for a in adaptations):
+            model.forget()  # each new entry measured its pair before and after: evidence for the next choice
+        best, adaptation = max(((c, a) for c, a in zip(batch, adaptations) if a.converged),
+                               key=lambda ca: task_success(model.steps(candidate_variants(model, ca[0]))),
+                               default=(best, adaptations[0]))
         tried.add(best.variant)
-        # a cached entry is asked for with the budget it was made with; a new one may use what is left
-        run_budget = library.entry(best.retrained, best.variant).manifest["budget"] if best.cached else budget - spent
-        adaptation = best.adapter.adapt(library, best.pair.upstream, best.pair.downstream, run_budget, seed=seed,
-                                        upstream_variant=best.upstream_variant, context=best.context, then=best.then,
-                                        downstream_variant=best.downstream_variant, measure_episodes=measure_episodes,
-                                        target=target, log=log)
-        out.adaptations.append(adaptation)
-        if not adaptation.cached:
-            spent += adaptation.samples
-            model.forget()  # the new entry measured its pair before and after: evidence for the next choice
+        for other, made in zip(batch, adaptations):
+            if other is not best:
+                out.reasons.append(f"{describe_candidate(other, now)}; trained beside {best.variant}: "
+                                   + ("kept in the zoo for the next rounds" if made.converged
+                                      else f"did not converge in {made.samples} samples, not used"))
         if not adaptation.converged:
             out.reasons.append(f"{describe_candidate(best, now)}; did not converge in {adaptation.samples} samples, not used")
             continue
@@ -490,6 +552,20 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
     out.variants = measured_choice(model, variants, out.reasons)
     out.estimates = list(zip(model.steps({}), model.steps(out.variants)))
     return out
+
+
+def round_batch(trainable: list[Candidate], best: Candidate, now: float, budget_left: float,
+                parallel: int) -> list[Candidate]:
+    """``best`` and the next best repairs by predicted gain per sample, up to ``parallel`` of them, each retraining
+    another option (two of one option would each replace the other) and all within ``budget_left``."""
+    batch, cost = [best], best.cost
+    for c in sorted(trainable, key=lambda c: (c.success - now) / c.cost, reverse=True):
+        if len(batch) == parallel:
+            break
+        if c.retrained not in {b.retrained for b in batch} and cost + c.cost <= budget_left:
+            batch.append(c)
+            cost += c.cost
+    return batch
 
 
 def measured_choice(model: PlanModel, variants: dict[str, str], reasons: list[str]) -> dict[str, str]:

@@ -1,9 +1,12 @@
-"""Where the sets of an evaluation run: in-process, on a local process pool, or as Ray tasks.
+"""Where the sets of an evaluation, and the repairs a plan-level repair trains at once, run: in-process, on a
+local process pool, or as Ray tasks.
 
 One task is one (method, start, set), :class:`SetTask`; every backend runs it with :func:`run_set`, which
 returns the set's ledger rows. ``local`` runs the tasks in-process with ``workers=1``, else on a spawn process
 pool; ``ray`` runs the same function as Ray tasks, retried if a worker is lost. A worker keeps its library,
 simulator and loaded policies for every set it runs. The results come back to the driver, the only ledger writer.
+A repair (:class:`~retread.adaptation.selection.AdaptJob`) runs the same way (:func:`repair_jobs_runner`): each
+writes only its own run folder and zoo entry, and resumes from its checkpoint if run again.
 """
 
 from __future__ import annotations
@@ -13,8 +16,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
+from retread.adaptation.adapters import Adaptation
 from retread.adaptation.library import Library
-from retread.errors import RetreadError
+from retread.adaptation.selection import AdaptJob, run_adapt_job
+from retread.errors import RetreadError, choose
 from retread.experiments.pool import spawn_pool
 
 BACKENDS = ("local", "ray")
@@ -119,8 +124,13 @@ def run_local(tasks: list[SetTask], workers: int, on_result: Callable[[list[dict
             torch.set_num_threads(threads)
             _close_workers()
         return
+    run_pool(run_set, tasks, workers, on_result)
+
+
+def run_pool(work: Callable, tasks: list, workers: int, on_result: Callable) -> None:
+    """``work`` on every task, on a spawn pool of up to ``workers`` processes, each result to ``on_result``."""
     with spawn_pool(min(workers, len(tasks))) as pool:
-        pending = {pool.submit(run_set, task) for task in tasks}
+        pending = {pool.submit(work, task) for task in tasks}
         try:
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -132,8 +142,7 @@ def run_local(tasks: list[SetTask], workers: int, on_result: Callable[[list[dict
             raise
 
 
-def run_ray(tasks: list[SetTask], workers: int, address: str | None, on_result: Callable[[list[dict]], None],
-             work: Callable[[SetTask], list[dict]] = run_set) -> None:
+def run_ray(tasks: list, workers: int, address: str | None, on_result: Callable, work: Callable = run_set) -> None:
     try:
         import ray
     except ImportError:
@@ -171,3 +180,26 @@ def run_sets(tasks: list[SetTask], backend: str, workers: int, address: str | No
         run_ray(tasks, workers, address, on_result)
     else:
         run_local(tasks, workers, on_result)
+
+
+def _indexed_repair(item: tuple[int, AdaptJob]) -> tuple[int, Adaptation]:
+    index, job = item
+    return index, run_adapt_job(job)
+
+
+def repair_jobs_runner(backend: str, workers: int, address: str | None = None) -> Callable[[list[AdaptJob]], list[Adaptation]]:
+    """``run_jobs`` for :func:`~retread.adaptation.selection.repair_plan`: each repair on its own worker process (or
+    Ray task), their adaptations back in the jobs' order."""
+    choose("backend", backend, BACKENDS)
+
+    def run_jobs(jobs: list[AdaptJob]) -> list[Adaptation]:
+        done: dict[int, Adaptation] = {}
+        items = list(enumerate(jobs))
+        collect = lambda result: done.__setitem__(*result)  # noqa: E731
+        if backend == "ray":
+            run_ray(items, workers, address, collect, work=_indexed_repair)
+        else:
+            run_pool(_indexed_repair, items, workers, collect)
+        return [done[i] for i in range(len(jobs))]
+
+    return run_jobs

@@ -159,19 +159,14 @@ def test_pose_distance_is_position_norm_plus_rho():
 # --- PoseIndex.knn is exact --------------------------------------------------------------------
 
 
-class _SpyTree:
-    """Wraps a cKDTree, counting ball queries (the fallback path)."""
+class _SpyIndex(PoseIndex):
+    """Counts the rows the position candidates could not settle (compared with every sample instead)."""
 
-    def __init__(self, tree):
-        self.tree = tree
-        self.ball_queries = 0
+    exhaustive_rows = 0
 
-    def query(self, *args, **kwargs):
-        return self.tree.query(*args, **kwargs)
-
-    def query_ball_point(self, *args, **kwargs):
-        self.ball_queries += 1
-        return self.tree.query_ball_point(*args, **kwargs)
+    def exhaustive(self, positions, quats, k, chunk=7):  # a small chunk: several chunks are stitched together
+        self.exhaustive_rows += len(positions)
+        return super().exhaustive(positions, quats, k, chunk)
 
 
 def brute_knn(pos, quat, qpos, qquat, k, w):
@@ -190,9 +185,7 @@ def knn_data():
 @pytest.mark.parametrize("k", [1, 5, 17, 50])
 def test_knn_matches_brute_force(knn_data, k, w):
     pos, quat, qpos, qquat = knn_data
-    index = PoseIndex(pos, quat, w)
-    spy = _SpyTree(index.tree)
-    index.tree = spy
+    index = spy = _SpyIndex(pos, quat, w)
     dist, idx = index.knn(qpos, qquat, k)
     want_d, want_i = brute_knn(pos, quat, qpos, qquat, k, w)
     assert dist.shape == idx.shape == (300, k)
@@ -201,9 +194,9 @@ def test_knn_matches_brute_force(knn_data, k, w):
     # the returned distances are the pose distances of the returned indices
     np.testing.assert_allclose(dist, pose_distance(pos[idx], quat[idx], qpos[:, None], qquat[:, None], w), atol=1e-9)
     if w >= 1000.0:
-        assert spy.ball_queries > 0, "large rotation weight should defeat the candidate check"
+        assert spy.exhaustive_rows > 0, "large rotation weight should defeat the candidate check"
     if w == 0.0:
-        assert spy.ball_queries == 0
+        assert spy.exhaustive_rows == 0
 
 
 def test_knn_ignores_quaternion_sign_and_caps_k(knn_data):

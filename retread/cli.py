@@ -210,10 +210,11 @@ def repair_cmd(
     target: float = typer.Option(DEFAULT_TARGET, help="the predicted task success to reach"),
     budget: int = typer.Option(DEFAULT_REPAIR_BUDGET, help="env steps the whole plan's repairs may train for (0: only what the zoo has)"),
     seed: int = typer.Option(0),
-    workers: int = typer.Option(1, help="repairs trained at once: the best WORKERS of a round, each on its share of the "
-                                        "budget left; the one measured best is applied, the others kept in the zoo"),
+    workers: int = typer.Option(1, help="repairs trained at once: up to WORKERS of a round (other methods for its "
+                                        "weakest pair, or repairs independent of it), each on its share of the budget "
+                                        "left; the one measured best is applied, the others kept in the zoo"),
     backend: str = typer.Option("local", help="where those run with --workers 2 or more: local (process pool) or ray "
-                                              "(the zoo must be on a file system every node shares)"),
+                                              "(run from a folder every node shares: the zoo and runs/ are written there)"),
     address: Optional[str] = typer.Option(None, help="Ray cluster address for --backend ray (default: start a local Ray)"),
 ):
     """Plan-level repair of TASK: retrain the weakest links of the whole plan until its predicted success reaches

@@ -458,7 +458,7 @@ def test_the_plan_level_repair_trains_the_best_repairs_of_a_round_at_once_and_ap
     """With two workers a round trains its two best repairs (by predicted gain per sample) of two different options,
     on shares of the budget left; it applies one and keeps the other in the zoo; the same jobs run on a process pool
     come back, in order, as the zoo's."""
-    from retread.adaptation.selection import AdaptJob, candidates, run_adapt_job
+    from retread.adaptation.selection import MIN_GAIN, AdaptJob, candidates, run_adapt_job
     from retread.experiments.evaluation.backends import repair_jobs_runner
     from retread.planning.predict import predict
 
@@ -471,9 +471,10 @@ def test_the_plan_level_repair_trains_the_best_repairs_of_a_round_at_once_and_ap
     pairs = predict("pick_place", DOMAIN).pairs
     model = PlanModel(library, pairs)
     now = float(np.prod([s.success for s in model.steps({})]))
-    ranked = sorted(candidates(model, {}, 10**9, True), key=lambda c: (c.success - now) / c.cost, reverse=True)
-    first = ranked[0]
-    second = next(c for c in ranked if c.retrained != first.retrained)
+    ranked = sorted((c for c in candidates(model, {}, 10**9, True) if c.success >= now + MIN_GAIN),
+                    key=lambda c: (c.success - now) / c.cost, reverse=True)
+    first = ranked[0]  # on one chain the second is another method for the same pair
+    second = next(c for c in ranked if c.retrained != first.retrained and c.position == first.position)
     budget = int(first.cost + second.cost)
     rounds: list[list[AdaptJob]] = []
 
@@ -487,8 +488,8 @@ def test_the_plan_level_repair_trains_the_best_repairs_of_a_round_at_once_and_ap
     assert made == [(c.adapter.name, c.pair.upstream, c.pair.downstream) for c in (first, second)]
     assert sum(job.budget for job in rounds[0]) <= budget
     assert sum(a.samples for a in fixed.adaptations if not a.cached) <= budget
-    assert sum("trained beside" in reason for reason in fixed.reasons) == 1
-    assert set(fixed.variants.values()) <= {a.variant for a in fixed.adaptations}
+    beside = [reason for reason in fixed.reasons if "trained beside" in reason]
+    assert any(f"trained beside {a.variant}" in beside[0] for a in fixed.adaptations[:2])  # one applied, one beside it
 
     again = repair_jobs_runner("local", 2)(rounds[0])  # two spawned workers: each finds its repair in the zoo
     assert [a.variant for a in again] == [a.variant for a in fixed.adaptations[:2]] and all(a.cached for a in again)

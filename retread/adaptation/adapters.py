@@ -314,6 +314,12 @@ def check_target(target: float) -> None:
         raise RetreadError(f"--target {target} is not a task success rate; pass a number in (0, 1], e.g. --target 0.9")
 
 
+def minimum_budget(domain, option: str) -> int:
+    """The fewest steps training ``option`` can converge in: its random steps, then one evaluation."""
+    config = option_config(domain, option)
+    return int(config.algo_kwargs.get("learning_starts", 100)) + config.eval_every
+
+
 def made_for_target(manifest: dict) -> float:
     """The task success an adapted entry was made for (entries from before the field: the default)."""
     return manifest.get("target", DEFAULT_TARGET)
@@ -402,11 +408,10 @@ class Adapter(ABC):
         variant = self.variant(upstream, downstream, upstream_variant, context, *against)
         cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context, *against)
         config = option_config(domain, retrained, total_steps=budget, seed=seed)
-        minimum = int(config.algo_kwargs.get("learning_starts", 100)) + config.eval_every
-        if cached is None and budget < minimum:  # what is in the zoo is reused whatever it cost
+        if cached is None and budget < minimum_budget(domain, retrained):  # what is in the zoo is reused whatever it cost
             raise RetreadError(
                 f"a budget of {budget} steps cannot converge: training first collects {config.algo_kwargs.get('learning_starts', 100)} "
-                f"random steps and evaluates every {config.eval_every}; use --budget {minimum} or more"
+                f"random steps and evaluates every {config.eval_every}; use --budget {minimum_budget(domain, retrained)} or more"
             )
         if cached is not None:
             m = cached.manifest

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from retread.adaptation.adapters import (ADAPTERS, Adaptation, Adapter, Context, as_context, check_target,
-                                         context_path, context_suffixes, final, get_adapter)
+                                         context_path, context_suffixes, final, get_adapter, minimum_budget)
 from retread.adaptation.library import Library
 from retread.adaptation.plans import PlanLedger
 from retread.composability.oracle import PairPrediction
@@ -480,11 +480,11 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
     or when the budget is spent; every decision goes into ``reasons``. With ``train``, a target above what the
     options can reach (:meth:`PlanModel.ceiling`) is refused before anything is trained.
 
-    ``parallel`` > 1 trains the best ``parallel`` repairs of a round at once, with ``run_jobs`` (a list of
-    :class:`AdaptJob` in, their :class:`Adaptation` out, in order: a process pool or a cluster), each on its share of
-    the budget left, and applies the one measured best; the others stay in the zoo, weighed in later rounds as the
-    cached repairs they now are. Each is made from the plan as it stands, since every repair of a chain is trained
-    after all the options before it: the parallel ones are alternatives, not parts, of one round."""
+    ``parallel`` > 1 trains up to ``parallel`` repairs of a round at once (:func:`round_batch`: other methods for
+    the best one's pair, or repairs independent of it), with ``run_jobs`` (a list of :class:`AdaptJob` in, their
+    :class:`Adaptation` out, in order: a process pool or a cluster), each on its share of the budget left, and
+    applies the one measured best; the others stay in the zoo, weighed in later rounds as the cached repairs they
+    now are (an alternative to the applied one, made from the options it replaced, no longer counts)."""
     check_target(target)
     if parallel < 1:
         raise RetreadError(f"--workers {parallel}: a repair needs at least one worker; pass --workers 1 or more")
@@ -514,9 +514,8 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
         if best.cached:  # asked for with the budget it was made with
             batch, budgets = [best], [library.entry(best.retrained, best.variant).manifest["budget"]]
         else:
-            batch = round_batch(trainable, best, now, budget - spent, parallel)
-            total = sum(c.cost for c in batch)  # what is left of the budget, shared in proportion to the estimates
-            budgets = [int((budget - spent) * c.cost / total) for c in batch]
+            batch = round_batch(library, trainable, best, now, budget - spent, parallel)
+            budgets = budget_shares(library, batch, budget - spent)
         jobs = [AdaptJob.of(library, c, b, seed, measure_episodes, target) for c, b in zip(batch, budgets)]
         if len(jobs) == 1 or run_jobs is None:
             adaptations = [run_adapt_job(job, library, log) for job in jobs]
@@ -527,6 +526,8 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
         spent += sum(a.samples for a in adaptations if not a.cached)
         if not all(a.cached for a in adaptations):
             model.forget()  # each new entry measured its pair before and after: evidence for the next choice
+        # each repair is tried once: one that did not converge is not resumed by a later round
+        tried.update(c.variant for c, a in zip(batch, adaptations) if not a.converged)
         best, adaptation = max(((c, a) for c, a in zip(batch, adaptations) if a.converged),
                                key=lambda ca: task_success(model.steps(candidate_variants(model, ca[0]))),
                                default=(best, adaptations[0]))
@@ -554,18 +555,47 @@ def repair_plan(library: Library, pairs: list[PairPrediction], *, target: float 
     return out
 
 
-def round_batch(trainable: list[Candidate], best: Candidate, now: float, budget_left: float,
+def round_batch(library: Library, trainable: list[Candidate], best: Candidate, now: float, budget_left: float,
                 parallel: int) -> list[Candidate]:
-    """``best`` and the next best repairs by predicted gain per sample, up to ``parallel`` of them, each retraining
-    another option (two of one option would each replace the other) and all within ``budget_left``."""
-    batch, cost = [best], best.cost
+    """``best`` and the next best repairs by predicted gain per sample, up to ``parallel`` of them, all within
+    ``budget_left`` (each at least its minimum budget). Each retrains another option (two of one option would each
+    replace the other) and is either another method for ``best``'s pair (an alternative: the one measured best is
+    applied) or independent of every other one (none retrains an option another is trained after, from or against,
+    so each stays valid whichever is applied). On one chain every repair made in context depends on the options
+    before it, so there the parallel ones are alternatives."""
+    batch, cost = [best], needed(library, best)
     for c in sorted(trainable, key=lambda c: (c.success - now) / c.cost, reverse=True):
         if len(batch) == parallel:
             break
-        if c.retrained not in {b.retrained for b in batch} and cost + c.cost <= budget_left:
+        fits = cost + needed(library, c) <= budget_left
+        if fits and c.retrained not in {b.retrained for b in batch} and (
+                c.position == best.position or all(independent(c, b) for b in batch)):
             batch.append(c)
-            cost += c.cost
+            cost += needed(library, c)
     return batch
+
+
+def touched(c: Candidate) -> set[str]:
+    """The options a repair is trained from, after or against."""
+    return {c.pair.upstream, c.pair.downstream, *(o for o, _ in c.context or ()), *(o for o, _ in c.then or ())}
+
+
+def independent(a: Candidate, b: Candidate) -> bool:
+    return a.retrained not in touched(b) and b.retrained not in touched(a)
+
+
+def needed(library: Library, c: Candidate) -> float:
+    """Its estimated cost, and at least the budget its training can converge in."""
+    return max(c.cost, minimum_budget(library.domain, c.retrained))
+
+
+def budget_shares(library: Library, batch: list[Candidate], budget_left: int) -> list[int]:
+    """What is left of the budget, shared in proportion to the estimated costs, each share at least its minimum."""
+    if len(batch) == 1:  # the best alone may use everything left, as without workers
+        return [budget_left]
+    floors = [minimum_budget(library.domain, c.retrained) for c in batch]
+    total, spare = sum(c.cost for c in batch), budget_left - sum(floors)
+    return [floor + int(spare * c.cost / total) for floor, c in zip(floors, batch)]
 
 
 def measured_choice(model: PlanModel, variants: dict[str, str], reasons: list[str]) -> dict[str, str]:

@@ -25,6 +25,7 @@ def pose_distance(p1, q1, p2, q2, w: float = 1.0) -> np.ndarray:
     return np.linalg.norm(np.asarray(p1) - np.asarray(p2), axis=-1) + rho(q1, q2, w)
 
 
+QUERY_WORKERS = -1  # KD-tree queries on every core (scipy's workers): most of what predict computes
 EXHAUSTIVE_CHUNK = 256  # rows compared with every sample at once: 256 x 6000 samples ~ 12 MB per temporary
 EXHAUSTIVE_MARGIN = 8  # neighbours beyond k measured exactly after the fast ranking
 
@@ -46,7 +47,7 @@ class PoseIndex:
         n = len(self)
         k = min(k, n)
         candidates = min(n, max(4 * k, k + 16))
-        pos_dist, idx = self.tree.query(positions, k=candidates)
+        pos_dist, idx = self.tree.query(positions, k=candidates, workers=QUERY_WORKERS)
         pos_dist, idx = pos_dist.reshape(len(positions), -1), idx.reshape(len(positions), -1)
         full = pos_dist + rho(self.quats[idx], quats[:, None, :], self.w)
         order = np.argsort(full, axis=1)[:, :k]

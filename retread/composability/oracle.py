@@ -37,7 +37,7 @@ from scipy.special import expit
 from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import StratifiedKFold, cross_val_score
 
-from retread.composability.distance import PoseIndex
+from retread.composability.distance import QUERY_WORKERS, PoseIndex
 from retread.composability.sets import OptionRecord
 from retread.defaults import DEFAULT_ESTIMATOR, DEFAULT_THRESHOLD
 from retread.errors import choose
@@ -213,7 +213,7 @@ class RecordedStarts:
         self.standardised = self.standardise(starts)
         # the recorded starts' reach: 99 % of them have another start this close (unweighted standardised space)
         self.start_tree = cKDTree(self.standardised)
-        gaps = self.start_tree.query(self.standardised, k=2)[0][:, 1] if len(self.standardised) > 1 else np.zeros(1)
+        gaps = self.start_tree.query(self.standardised, k=2, workers=QUERY_WORKERS)[0][:, 1] if len(self.standardised) > 1 else np.zeros(1)
         self.support_radius = float(np.quantile(gaps, 0.99))
 
     def predict(self, embedded: np.ndarray) -> np.ndarray:
@@ -239,7 +239,7 @@ class RecordedStarts:
     def covers(self, embedded: np.ndarray, factor: float = 2.0) -> np.ndarray:
         """Whether each start lies among the recorded ones: within ``factor`` times :attr:`support_radius` of one.
         Outside, :meth:`predict` only extrapolates from the recorded starts."""
-        distance = self.start_tree.query(self.standardise(embedded), k=1)[0]
+        distance = self.start_tree.query(self.standardise(embedded), k=1, workers=QUERY_WORKERS)[0]
         return distance <= factor * self.support_radius
 
 
@@ -263,7 +263,7 @@ class SuccessModel(RecordedStarts):
         return self.success[self._neighbours(embedded, self.k)].mean(axis=1)
 
     def _neighbours(self, embedded: np.ndarray, k: int) -> np.ndarray:
-        _, idx = self.tree.query(self.standardise(embedded) * self.weights, k=k)
+        _, idx = self.tree.query(self.standardise(embedded) * self.weights, k=k, workers=QUERY_WORKERS)
         return idx.reshape(len(embedded), -1)
 
     def _resampled(self, embedded: np.ndarray, draws: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -386,7 +386,7 @@ class CompetenceModel(SuccessModel):
         and the next option is then judged on those few.
         """
         k = min(self.k, len(self.success_ends))
-        _, idx = self.success_tree.query(self.standardise(embedded), k=k)
+        _, idx = self.success_tree.query(self.standardise(embedded), k=k, workers=QUERY_WORKERS)
         idx = idx.reshape(len(embedded), k)
         drawn = idx[np.arange(len(embedded)), rng.integers(k, size=len(embedded))]
         return self.success_ends[drawn] + self.kept * (embedded - self.success_starts[drawn])
@@ -479,7 +479,7 @@ class Oracle:
         standardise = _Standardiser(np.vstack([r, o]))
         pooled = standardise(np.vstack([r, o]))
         k = min(2 * self.k, len(pooled) - 1)
-        _, idx = cKDTree(pooled).query(standardise(r), k=k + 1)
+        _, idx = cKDTree(pooled).query(standardise(r), k=k + 1, workers=QUERY_WORKERS)
         from_origin = (idx[:, 1:] >= len(r)).mean(axis=1)  # column 0 is the point itself
         # Laplace smoothing keeps the ratio finite; n_R / n_O corrects for unequal set sizes
         p = (from_origin * k + 0.5) / (k + 1.0)

@@ -407,12 +407,22 @@ def reuse_section(library: Library) -> list[str]:
         return []
     if len(rows) > 1 and all(row[5][0].isdigit() for row in rows):
         rows.append(["all of them", "", "", f"{totals[0]:,}", f"{totals[1]:,}", f"{totals[0] / totals[1]:.2f}", ""])
+    tried = [[f"`{run}`", f"{state['steps']:,}", "yes" if state["converged_at"] is not None else "no",
+              curve(state["curve"]), f"`{rel(ROOT / run / 'config.yml')}`"]
+             for run, state in checkpoints.items() if REUSE_TRIAL.fullmatch(Path(run).name)]
     return ["### Options reused from another domain", "",
             "The policy of another domain's zoo entry, evaluated here as it came (step 0, 30 episodes), then fine-tuned "
             "from this domain's origin until it converged; against the same option trained here from scratch "
             f"(`retread train OPTION --domain {library.domain.name} --no-publish`, whose committed checkpoint is read).", "",
             *table(["option", "reused from", "success as it came", "samples, reused", "samples, from scratch",
-                    "reused / scratch", "command"], rows)]
+                    "reused / scratch", "command"], rows),
+            *(["Other settings tried for a reuse (`retread train OPTION --reuse DOMAIN --no-publish --run-dir RUN`, "
+               "with the hyperparameters its resolved config records):", "",
+               *table(["run", "steps", "converged", "eval success at each check", "config"], tried)] if tried else [])]
+
+
+# a reuse run with other settings than its zoo entry's: runs/<domain>/<option>-from-<domain>-trial-<setting>-seed<seed>
+REUSE_TRIAL = re.compile(r"[a-z]+-from-.+-trial-.+-seed\d+")
 
 
 def run_names(manifest: dict) -> tuple[str, ...]:
@@ -429,8 +439,9 @@ def unfinished_section(library: Library) -> list[str]:
     names = {name for e in library.entries() for name in run_names(e.manifest)}
     rows = []
     for run, state in committed_checkpoints(library.domain.name).items():
-        if re.sub(r"-seed\d+$", "", Path(run).name) in names or state.get("converged_at") is not None:
-            continue  # published (its zoo entry says more), or a converged baseline that was not published
+        if (re.sub(r"-seed\d+$", "", Path(run).name) in names or state.get("converged_at") is not None
+                or REUSE_TRIAL.fullmatch(Path(run).name)):
+            continue  # published (its zoo entry says more), a converged baseline not published, or a reuse tried
         rows.append([f"`{run}`", f"{state['steps']:,}", curve(state["curve"]), pct(state["best_success"])])
     if not rows:
         return []
@@ -525,9 +536,21 @@ def plans_section(library: Library) -> list[str]:
 
 
 def calibration_section(domain: str) -> list[str]:
-    found = read_json(FIGURES / f"calibration-{domain}.json")
-    if found is None:
-        return []
+    """The calibration on held-out seeds (``calibration-<domain>-heldout-<seed>.json``, newest seed first), then the
+    one on development seeds (``calibration-<domain>.json``)."""
+    seeds = {path: re.fullmatch(rf"calibration-{re.escape(domain)}-heldout-(\d+)", path.stem)
+             for path in FIGURES.glob(f"calibration-{domain}-heldout-*.json")}
+    heldout = sorted((path for path, match in seeds.items() if match), key=lambda path: -int(seeds[path][1]))
+    lines = []
+    for path, seeds in [*((p, "held-out seeds, chosen once after the last repair") for p in heldout),
+                        (FIGURES / f"calibration-{domain}.json", "development seeds")]:
+        found = read_json(path)
+        if found is not None:
+            lines += calibration_tables(found, seeds, rel(path))
+    return lines
+
+
+def calibration_tables(found: dict, seeds: str, path: str) -> list[str]:
     summary = found["summary"]
     rows = [[name, f"{s['within_bound']} / {s['sequences']}", pct(s["mean_error"]), pct(s["max_error"]),
              *((f"{s['runs_interval_contains']} / {s['sequences']}", f"{s['interval_contains']} / {s['sequences']}")
@@ -539,7 +562,7 @@ def calibration_section(domain: str) -> list[str]:
     handovers = [[row["variant"], row["pair"], ci(row["measured"]), pct(row["covered"]),
                   *(f"{row['estimators'][name]['auroc']:.2f} / {row['estimators'][name]['brier']:.3f}"
                     for name in ("competence", "value"))] for row in found["pairs"]]
-    return ["### Calibration of the a-priori prediction", "",
+    return [f"### Calibration of the a-priori prediction, {seeds} (`{path}`)", "",
             f"Every sequence of the protocol run {found['episodes']} times per variant on seeds from {found['seed']} on, "
             f"which the oracle's sets never used, against each estimator's prediction (`{found['command']}`). The "
             f"interval for {found['episodes']} runs is where such a measurement should land: the rate's bootstrap "

@@ -500,13 +500,13 @@ def test_the_plan_level_repair_trains_the_best_repairs_of_a_round_at_once_and_ap
 
 
 @needs_zoo
-def test_bad_input(library, tiny):
+def test_bad_input(library, tiny, tmp_path):
     with pytest.raises(RetreadError, match="did you mean 'origin'"):
         get_adapter("orign")
     with pytest.raises(RetreadError, match="not adjacent"):
         get_adapter("origin").adapt(library, "reach", "carry", TINY_BUDGET, log=lambda _: None)
-    with pytest.raises(RetreadError, match="cannot converge"):
-        get_adapter("origin").adapt(library, "reach", "grasp", 50, log=lambda _: None)
+    with pytest.raises(RetreadError, match="cannot converge"):  # in a zoo without it: it would have to be trained
+        get_adapter("origin").adapt(_own_zoo(tmp_path), "reach", "grasp", 50, log=lambda _: None)
     with pytest.raises(RetreadError, match="pass the options before it with --after"):
         get_adapter("rm-support").adapt(library, "carry", "place", TINY_BUDGET, upstream_variant="carry__x", log=lambda _: None)
     # an upstream method that warm-starts continues the adapted upstream the plan runs

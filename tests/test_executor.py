@@ -4,6 +4,7 @@ early where no option can run. Constructed states on the kinematic domain."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from retread.adaptation.library import Library
@@ -92,3 +93,27 @@ def test_the_episode_ends_early_where_no_option_can_run(executor, monkeypatch):
 def test_with_the_default_threshold_grasp_is_launched_after_reach(executor):
     report = executor.run_episode(seed=3)
     assert [s.option for s in report.steps[:2]] == ["reach", "grasp"] and report.steps[1].steps > 0
+
+
+@needs_zoo
+def test_before_a_replan_the_scene_settles_with_the_domains_action_after_an_option_that_ran(executor, monkeypatch):
+    run_option, sim = executor.runner.run_option, executor.runner.sim
+    settled = []
+
+    def grasp_fails_after_a_step(name, policy, *, start, seed=None):
+        if name != "grasp":
+            return run_option(name, policy, start=start, seed=seed)
+        return StepOutcome(name, False, "maintenance", 1 if not settled else 0, sim.features(), sim.features(),
+                           sim.get_state())
+
+    def settle(features):
+        settled.append(features)
+        return np.zeros(sim.action_space.shape)
+
+    monkeypatch.setattr(executor.runner, "run_option", grasp_fails_after_a_step)
+    monkeypatch.setattr(executor.domain, "settle_action", settle)
+    report = executor.run_episode(seed=3)
+    # the first failed grasp ran a step: the scene settles before the replan; the second failed at its start: no
+    # settling, and the episode ends early
+    assert report.settle_steps == executor.settle_steps == len(settled) and report.replans == 2
+    assert report.end_reason.endswith("ended early")

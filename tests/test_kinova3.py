@@ -357,6 +357,20 @@ def test_a_held_cup_stays_held_while_a_pad_contact_flickers(domain, sim, option)
     assert not spec.holds("maintain", view(slipped))
 
 
+def test_after_a_failure_the_hand_lets_go_and_rises_unless_it_holds_the_cup(domain, sim):
+    """Before a replan, with nothing in hand, the gripper opens and the hand rises (a finger leaning the cup lets go
+    of it); a held cup is kept, contact flicker or not."""
+    from retread.domains.kinova3 import SETTLE_ACTION
+
+    free = stage(domain, sim, "grasp", np.random.default_rng(20))
+    action = domain.settle_action(free)
+    assert np.array_equal(action, SETTLE_ACTION) and action[2] > 0 and action[6] < 0  # up, gripper open
+    held = stage(domain, sim, "lift", np.random.default_rng(20))
+    assert domain.settle_action(held) is None
+    held[LAYOUT.slice("grasped")] = 0.0
+    assert domain.settle_action(held) is None  # fingers still closed on it
+
+
 def test_place_is_trained_to_hold_the_cup_until_it_is_on_the_table(domain, sim):
     """Letting go in the air breaks place's training constraint, not its definition: a cup dropped upright on the
     target is still placed, so the sets the zoo recorded keep their meaning."""

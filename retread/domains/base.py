@@ -354,6 +354,11 @@ class Domain(ABC):
     def facts(self, features: np.ndarray) -> dict[str, bool]:
         """Symbolic abstraction of one state for the planner (e.g. holding, lifted, placed)."""
 
+    def settle_action(self, features: np.ndarray) -> np.ndarray | None:
+        """The action the arm repeats while the scene settles after a failed option, before the plan is made again
+        from where it then stands (None, the default: the plan is made at once)."""
+        return None
+
     def oracle_embedding(self, features) -> np.ndarray:
         """The space the oracle compares states in (default: every feature).
 

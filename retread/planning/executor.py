@@ -26,6 +26,7 @@ class EpisodeReport:
     success: bool
     steps: list[StepOutcome] = field(default_factory=list)
     replans: int = 0
+    settle_steps: int = 0  # env steps the scene was left to settle before replanning (:meth:`Domain.settle_action`)
     end_reason: str = ""
     #: indices into ``steps`` of the options launched though predicted to fail, because the plan had nothing else
     against_prediction: list[int] = field(default_factory=list)
@@ -33,6 +34,8 @@ class EpisodeReport:
 
 #: an option predicted to succeed less often than this from where the plan stands is not launched
 MIN_COMPETENCE = 0.05
+#: env steps the scene settles for after a failed option, before the plan is made again (Kinova3: a second)
+SETTLE_STEPS = 20
 
 
 class Executor:
@@ -43,12 +46,15 @@ class Executor:
     end the episode, so it is launched (counted in :attr:`EpisodeReport.against_prediction`): on Kinova3, places
     predicted to succeed 0 % from cups tilted 20-50 degrees in the hand succeed about a quarter of the time.
     The episode ends early where no option can run: the option that just failed at its very start (INIT false, or
-    a constraint broken on its first step, as by a tipped cup) is the one the plan from there starts with."""
+    a constraint broken on its first step, as by a tipped cup) is the one the plan from there starts with.
+    Before a replan after an option that ran and failed, the domain's :meth:`~retread.domains.base.Domain.settle_action`
+    runs for up to ``settle_steps`` steps (Kinova3: with nothing in hand, open and raise the hand)."""
 
     def __init__(self, library: Library, task: str, variants: dict[str, str | None] | None = None,
                  max_replans: int = DEFAULT_MAX_REPLANS,
-                 min_competence: float = MIN_COMPETENCE):
+                 min_competence: float = MIN_COMPETENCE, settle_steps: int = SETTLE_STEPS):
         self.library, self.task, self.max_replans, self.min_competence = library, task, max_replans, min_competence
+        self.settle_steps = settle_steps
         self.domain = library.domain
         self.variants = variants or {}
         self.first_plan = htn.plan(task, {f: False for f in htn.task_facts(task)})
@@ -101,6 +107,8 @@ class Executor:
                 report.end_reason = f"{outcome.option}: {outcome.reason}; replan budget used"
                 return report
             report.replans += 1
+            if outcome.steps > 0:  # an option held back, or stopped at its INIT, changed nothing to settle
+                self._settle(report)
             try:
                 plan = htn.plan(self.task, self.facts())
             except RetreadError:
@@ -114,6 +122,14 @@ class Executor:
                 report.end_reason = (f"{outcome.option}: {outcome.reason} at its start, and the plan from here starts "
                                      f"with it again: no option can run from this state; ended early")
                 return report
+
+    def _settle(self, report: EpisodeReport) -> None:
+        for _ in range(self.settle_steps):
+            action = self.domain.settle_action(self.runner.sim.features())
+            if action is None:
+                return
+            self.runner.sim.step(action)
+            report.settle_steps += 1
 
     def _plan_from_here_starts_with(self) -> str | None:
         """The first option of the plan from the simulator's current state (None: no plan, or nothing left to do)."""

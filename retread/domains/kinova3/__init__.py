@@ -23,7 +23,8 @@ import numpy as np
 
 from retread.domains.base import Domain, Stager
 from retread.domains.kinova3 import door_options
-from retread.domains.kinova3.options import CONTENTS_FEATURE, LAYOUT, OPTION_NAMES, SPECS, cup_axis_cos, in_hand_pose
+from retread.domains.kinova3.options import (CONTENTS_FEATURE, LAYOUT, OPTION_NAMES, SPECS, cup_axis_cos, in_hand,
+                                             in_hand_pose)
 from retread.domains.kinova3.options import facts as _facts
 from retread.errors import choose
 from retread.skills.option import OptionSpec
@@ -37,6 +38,10 @@ def hand_embedding(features, obj: str) -> list[np.ndarray]:
     ee, pos = np.atleast_2d(features["ee_pos"]), np.atleast_2d(features[obj])
     return [ee - pos, np.atleast_2d(features["ee_quat"]), np.atleast_1d(features["gripper"]),
             np.atleast_1d(features["grasped"])]
+
+
+#: OSC delta up at 1 cm per step, gripper open: clear of a cup in 20 steps (a second), whatever the hand was doing
+SETTLE_ACTION = np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0, -1.0])
 
 
 class _Kinova3Scene(Domain):
@@ -69,6 +74,12 @@ class Kinova3Domain(_Kinova3Scene):
 
     def option_specs(self) -> dict[str, OptionSpec]:
         return SPECS
+
+    def settle_action(self, features: np.ndarray) -> np.ndarray | None:
+        """With nothing in hand: open the gripper and raise the hand. A failed reach or grasp often leaves a finger
+        leaning the cup or the gripper half closed, and reach starts only from an open gripper beside an upright cup:
+        released, a leaning cup stands up or falls, and the plan is made from what it did."""
+        return None if in_hand(self.layout.view(np.asarray(features)[None]))[0] else SETTLE_ACTION.copy()
 
     def facts(self, features: np.ndarray) -> dict[str, bool]:
         return _facts(features)

@@ -14,13 +14,15 @@ from __future__ import annotations
 from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
-from retread.adaptation.adapters import Adaptation
 from retread.adaptation.library import Library
-from retread.adaptation.selection import AdaptJob, run_adapt_job
 from retread.errors import RetreadError, choose
 from retread.experiments.pool import spawn_pool
+
+if TYPE_CHECKING:  # a repair's worker imports them: evaluation's need not load what trains
+    from retread.adaptation.adapters import Adaptation
+    from retread.adaptation.selection import AdaptJob
 
 BACKENDS = ("local", "ray")
 RAY_MAX_RETRIES = 2
@@ -183,6 +185,8 @@ def run_sets(tasks: list[SetTask], backend: str, workers: int, address: str | No
 
 
 def _indexed_repair(item: tuple[int, AdaptJob]) -> tuple[int, Adaptation]:
+    from retread.adaptation.selection import run_adapt_job
+
     index, job = item
     return index, run_adapt_job(job)
 

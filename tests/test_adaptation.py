@@ -215,6 +215,21 @@ def test_a_method_trained_in_context_repairs_every_pair_left_to_right_composable
 
 
 @needs_zoo
+def test_paper_origin_repairs_every_pair_chained_from_the_one_before_and_a_result_method_only_those_that_fail(library):
+    """The paper applies Origin to every pair (its Section 5): the new downstream ends in a new result set."""
+    from retread.planning.predict import predict
+
+    pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream in ("reach", "grasp")]
+    for p in pairs:
+        p.verdict = "composable"
+    planned = repair(library, pairs, "origin", 50_000, train=False, log=lambda _: None)
+    grasp = "grasp__origin__reach-grasp"
+    assert planned.variants == {"grasp": grasp, "lift": f"lift__origin__{grasp}-lift"}
+    assert planned.missing[1].endswith(f"--upstream-variant {grasp}")
+    assert repair(library, pairs, "rm-centroid", 50_000, train=False, log=lambda _: None).variants == {}
+
+
+@needs_zoo
 def test_a_warm_started_downstream_method_continues_the_adapted_downstream_the_plan_runs(tmp_path, tiny):
     """With ``downstream_variant`` origin-finetune continues that entry's policy, not the zoo's own option: its job,
     name, parents and command say so, and the chooser offers it for a plan that runs that entry."""

@@ -117,3 +117,46 @@ def test_before_a_replan_the_scene_settles_with_the_domains_action_after_an_opti
     # settling, and the episode ends early
     assert report.settle_steps == executor.settle_steps == len(settled) and report.replans == 2
     assert report.end_reason.endswith("ended early")
+
+
+@pytest.fixture
+def zoo_with_recovery(tmp_path):
+    """The kinematic zoo with a recovery variant of reach: a copy of reach itself, enough to see which one runs."""
+    import shutil
+
+    import json
+
+    root = get_domain(DOMAIN).zoo_dir
+    for option in OPTIONS:
+        shutil.copytree(root / option, tmp_path / option)
+    shutil.copytree(root / "reach", tmp_path / "recovery" / "reach")
+    manifest = tmp_path / "recovery" / "reach" / "manifest.json"
+    manifest.write_text(json.dumps({**json.loads(manifest.read_text()), "kind": "recovery"}))
+    return tmp_path
+
+
+@needs_zoo
+@pytest.mark.parametrize("recover", [True, False])
+def test_a_replan_runs_its_first_option_as_the_recovery_variant(zoo_with_recovery, monkeypatch, recover):
+    ex = Executor(Library.of(DOMAIN, zoo_with_recovery), "pick_place", recover=recover)
+    try:
+        run_option, sim, ran = ex.runner.run_option, ex.runner.sim, []
+
+        def reach_fails_once(name, policy, *, start, seed=None):
+            ran.append((name, policy))
+            if name == "reach" and len(ran) == 1:  # the first pass's reach fails on the way
+                return StepOutcome(name, False, "maintenance", 5, sim.features(), sim.features(), sim.get_state())
+            return run_option(name, policy, start=start, seed=seed)
+
+        monkeypatch.setattr(ex.runner, "run_option", reach_fails_once)
+        report = ex.run_episode(seed=3)
+        assert report.replans >= 1 and [name for name, _ in ran[:2]] == ["reach", "reach"]
+        assert ran[0][1] is ex.policies["reach"]  # the first pass runs the plan's own reach
+        if recover:
+            assert ran[1][1] is ex.recovery["reach"][0] and report.recovered_with[0] == 1
+            # a replan's first option only (each replan here starts with reach: the plan's first option)
+            assert len(ran) == len(report.steps) and [i for i, (name, policy) in enumerate(ran) if policy is not ex.policies[name]] == report.recovered_with
+        else:
+            assert ex.recovery == {} and ran[1][1] is ex.policies["reach"] and report.recovered_with == []
+    finally:
+        ex.close()

@@ -2,7 +2,8 @@
 
 ``adapter.adapt(upstream, downstream, budget)`` retrains one of the two:
 
-- ``origin``          (paper) new o_j trained from states where o_i really ends (R_i): O'_j >= R_i
+- ``origin``          (paper) new o_j trained from states where o_i really ends (R_i): O'_j >= R_i; on every pair
+                            of a plan, composable or not, left to right: the new o_j ends in a new R'_j
 - ``origin-finetune`` (ours)  o_j warm-started, trained from a mix of R_i and its own origin
 - ``chain-finetune``  (ours)  origin-finetune in the plan's context, every pair, held to a 98 % bar judged on
                             held-out starts where the plan really starts o_j; a violation costs it what a
@@ -332,8 +333,10 @@ class Adapter(ABC):
     warm_starts = False  # True: continues the retrained option's own policy instead of starting from scratch
     plans_ahead = False  # True: trained against the options after the downstream too (``then``)
     # True (a downstream method): trained from where the plan's whole context and the upstream really leave it, reused
-    # only from an entry made in that whole context, and run on every pair of the plan, composable or not, left to right
+    # only from an entry made in that whole context (and run on every pair)
     in_context = False
+    # True: run on every pair of a plan, composable or not, left to right, each chained from the one before
+    every_pair = False
     context_rollouts = CONTEXT_ROLLOUTS  # prefix runs its start states come from
     failure_penalty = 0.0  # what a violation costs the learner beyond the option's reward (TrainConfig.failure_penalty)
     eval_episodes = 0  # episodes an evaluation runs at least (beyond the YAML's eval_episodes)
@@ -587,9 +590,12 @@ def check_adjacent(pair: PairToAdapt) -> None:
 
 
 class OriginAdapter(Adapter):
-    """Origin (paper): a new downstream policy trained from where the upstream option really ends."""
+    """Origin (paper): a new downstream policy trained from where the upstream option really ends.
 
-    name, retrains = "origin", "downstream"
+    On every pair of a plan, as the paper applies it (its Section 5: a new policy has a new result set, so the pair
+    after it needs the method too, composable before or not)."""
+
+    name, retrains, every_pair = "origin", "downstream", True
 
     def job(self, pair):
         return option_job(pair.domain, pair.downstream.name, start=pair.upstream_ends)
@@ -621,7 +627,7 @@ class ChainFinetuneAdapter(OriginFinetuneAdapter):
     measures the chain rather than the starts the policy has practised. Run on every pair of a plan, left to right.
     """
 
-    name, in_context, context_rollouts = "chain-finetune", True, CHAIN_ROLLOUTS
+    name, in_context, every_pair, context_rollouts = "chain-finetune", True, True, CHAIN_ROLLOUTS
     # a violation ends the plan: it costs what a success earns. Without it the discount makes a gamble pay: the
     # Kinova3 place fine-tuned after carry dropped the cup from ~10 cm (6 steps, 1 in 5 tipped) rather than lower it
     failure_penalty = TERM_BONUS

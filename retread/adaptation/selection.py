@@ -107,7 +107,8 @@ def context_note(made_in: Context | None, chain: Context | None) -> str:
 def repair(library: Library, pairs: list[PairPrediction], method: str, budget: int, *, seed: int = 0,
            measure_episodes: int = 100, train: bool = True, target: float = DEFAULT_TARGET, log=print) -> Repair:
     """Repair the plan whose adjacent pairs are ``pairs``: :func:`repair_plan` for ``auto``, else adapt, left to
-    right, each pair the oracle calls not composable (every pair, for a method trained in context) with ``method``.
+    right, each pair the oracle calls not composable (every pair, for a method that says so: ``every_pair``) with
+    ``method``.
 
     With ``train=False`` nothing is trained: for a named method, an adaptation the zoo cannot supply goes into
     ``missing`` as the command that makes it, and later pairs are named as if it had converged; ``auto`` then
@@ -123,7 +124,7 @@ def repair(library: Library, pairs: list[PairPrediction], method: str, budget: i
         return out
     adapter = get_adapter(method)
     for position, pair in enumerate(pairs):
-        if pair.verdict == "composable" and not adapter.in_context:
+        if pair.verdict == "composable" and not adapter.every_pair:
             continue
         upstream_variant = out.variants.get(pair.upstream)
         context = plan_context(pairs, position, out.variants)

@@ -457,7 +457,8 @@ class _Trainer:
                 verbose=0,
                 device="cpu",
                 tensorboard_log=str(self.run_dir / "tb"),
-                policy_kwargs=cfg.policy_kwargs or None,
+                # a copy: SB3 adds use_sde to the dict it is given, which would then reach the run's config.yml
+                policy_kwargs=dict(cfg.policy_kwargs) or None,
                 **cfg.algo_kwargs,
             )
         except (TypeError, ValueError, AssertionError) as exc:  # the keys are checked: a value SB3 cannot use

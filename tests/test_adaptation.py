@@ -202,31 +202,21 @@ def test_chain_finetune_trains_from_the_plans_starts_and_judges_its_bar_on_start
 
 
 @needs_zoo
-def test_a_method_trained_in_context_repairs_every_pair_left_to_right_composable_or_not(library, tiny):
+@pytest.mark.parametrize("method, lift, after", [
+    ("chain-finetune", "lift__chain-finetune__reach-{grasp}-lift", " --after reach"),  # trained in context
+    ("origin", "lift__origin__{grasp}-lift", ""),  # the paper's (its Section 5): a new downstream ends in a new result set
+])
+def test_a_method_for_every_pair_repairs_each_left_to_right_composable_or_not(library, tiny, method, lift, after):
     from retread.planning.predict import predict
 
     pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream in ("reach", "grasp")]
     for p in pairs:
         p.verdict = "composable"
-    planned = repair(library, pairs, "chain-finetune", 50_000, train=False, log=lambda _: None)
-    grasp = "grasp__chain-finetune__reach-grasp"
-    assert planned.variants == {"grasp": grasp, "lift": f"lift__chain-finetune__reach-{grasp}-lift"}
-    assert planned.missing[1].endswith(f"--upstream-variant {grasp} --after reach")
-
-
-@needs_zoo
-def test_paper_origin_repairs_every_pair_chained_from_the_one_before_and_a_result_method_only_those_that_fail(library):
-    """The paper applies Origin to every pair (its Section 5): the new downstream ends in a new result set."""
-    from retread.planning.predict import predict
-
-    pairs = [p for p in predict("pick_place", DOMAIN).pairs if p.upstream in ("reach", "grasp")]
-    for p in pairs:
-        p.verdict = "composable"
-    planned = repair(library, pairs, "origin", 50_000, train=False, log=lambda _: None)
-    grasp = "grasp__origin__reach-grasp"
-    assert planned.variants == {"grasp": grasp, "lift": f"lift__origin__{grasp}-lift"}
-    assert planned.missing[1].endswith(f"--upstream-variant {grasp}")
-    assert repair(library, pairs, "rm-centroid", 50_000, train=False, log=lambda _: None).variants == {}
+    planned = repair(library, pairs, method, 50_000, train=False, log=lambda _: None)
+    grasp = f"grasp__{method}__reach-grasp"
+    assert planned.variants == {"grasp": grasp, "lift": lift.format(grasp=grasp)}
+    assert planned.missing[1].endswith(f"--upstream-variant {grasp}{after}")
+    assert repair(library, pairs, "rm-centroid", 50_000, train=False, log=lambda _: None).variants == {}  # only failing pairs
 
 
 @needs_zoo

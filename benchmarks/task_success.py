@@ -30,14 +30,12 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=1)
-    parser.add_argument("--no-recovery", action="store_true", help="replans run the plan's own options, not the zoo's "
-                        "recovery variants")
     parser.add_argument("--json", type=Path, default=None, help="default docs/figures/run-<domain>-<method>.json")
     args = parser.parse_args()
 
     start = time.perf_counter()
     report = retread.plan_and_execute(args.task, args.domain, method=args.method, episodes=args.episodes, seed=args.seed,
-                                      workers=args.workers, recover=not args.no_recovery)
+                                      workers=args.workers)
     wall = time.perf_counter() - start
     success, predicted = report.success, report.prediction.sequence
     print(f"{args.task} on {report.domain}, method={args.method}: measured {success['rate']:.1%} "

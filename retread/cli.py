@@ -159,8 +159,6 @@ def run_cmd(
     seed: int = typer.Option(0),
     estimator: str = typer.Option(DEFAULT_ESTIMATOR),
     workers: Optional[int] = typer.Option(None, help="worker processes for the episodes (default: every core); the result is the same for any number"),
-    recovery: bool = typer.Option(True, help="run a replan's first option as the zoo's recovery variant of it, if "
-                                  "there is one (never with --method none)"),
     as_json: bool = typer.Option(False, "--json"),
 ):
     """Plan → predict → adapt → execute TASK for N episodes; predicted vs measured success."""
@@ -174,8 +172,7 @@ def run_cmd(
     with Progress(console=console, transient=True, disable=not console.is_terminal) as bar:
         job = bar.add_task(f"executing {task}", total=episodes)
         report = plan_and_execute(task, domain, method=method, episodes=episodes, seed=seed, estimator=estimator,
-                                  budget=budget, target=target, workers=workers, recover=recovery,
-                                  on_episode=lambda e, _: bar.advance(job), log=console.log)
+                                  budget=budget, target=target, workers=workers, on_episode=lambda e, _: bar.advance(job), log=console.log)
     if as_json:
         print(json.dumps(report.to_dict(), indent=2, default=float))
         return
@@ -200,11 +197,9 @@ def run_cmd(
                   f"uncertainty and {episodes} runs' chance)")
     recovered, failed = report.recovered()
     succeeded, launched = report.against_prediction()
-    ran_ok, ran = report.recovery_runs()
     console.print(f"task success (with replanning): {_interval(report.success)}; replanning recovered {recovered} "
                   f"of {failed} first-pass failures; {succeeded} of {launched} options launched though predicted to "
-                  f"fail (nothing else to try) succeeded"
-                  + (f"; {ran_ok} of {ran} recovery-variant runs succeeded" if ran else ""))
+                  f"fail (nothing else to try) succeeded")
 
 
 @app.command("repair", cls=RegistryHelp)
@@ -306,32 +301,18 @@ def train_cmd(
     force: bool = typer.Option(False, help="publish even a run that did not converge or measures below the zoo's entry"),
     reuse: Optional[str] = typer.Option(None, help="start from this domain's trained OPTION (e.g. kinova3: the cup's "
                                         "reach, carried to the door) instead of from scratch"),
-    recovery: bool = typer.Option(False, help="fine-tune the zoo's OPTION to restart from anywhere in its INIT, as a "
-                                  "replan needs it (resumes by itself; published under recovery/OPTION)"),
-    bar: Optional[float] = typer.Option(None, help="with --recovery: the success from anywhere in INIT it must reach "
-                                        "(default: the YAML's success_threshold)"),
 ):
-    """Train OPTION independently from its own origin sampler until it converges (or its recovery variant)."""
+    """Train OPTION independently from its own origin sampler until it converges."""
     from retread.domains import get_domain
-    from retread.domains.training import train_independent, train_recovery
+    from retread.domains.training import train_independent
 
     dom = get_domain(domain)
     choose("option", option, dom.option_names)
-    if not recovery and bar is not None:
-        raise RetreadError("--bar is the bar of a recovery variant; pass it with --recovery")
-    if recovery:
-        if reuse is not None or run_dir is not None or resume or not publish:
-            raise RetreadError("--recovery fine-tunes the zoo's OPTION in its own run folder and resumes by itself; "
-                               "drop --reuse, --run-dir, --resume and --no-publish")
-        result, entry = train_recovery(dom, option, steps=steps, seed=seed, bar=bar, force=force,
-                                       progress=sys.stdout.isatty())
-    else:
-        result, entry = train_independent(dom, option, steps=steps, seed=seed, resume=resume, run_dir=run_dir,
-                                          publish_to_zoo=publish, force=force, progress=sys.stdout.isatty(),
-                                          reuse=get_domain(reuse) if reuse is not None else None)
+    result, entry = train_independent(dom, option, steps=steps, seed=seed, resume=resume, run_dir=run_dir,
+                                      publish_to_zoo=publish, force=force, progress=sys.stdout.isatty(),
+                                      reuse=get_domain(reuse) if reuse is not None else None)
     state = "converged" if result.converged else "did NOT converge (budget exhausted; the best policy so far is kept, marked not converged)"
-    judged = "success from anywhere in INIT" if recovery else "own-origin success"
-    console.print(f"{option}: {state} after {result.steps} steps; {judged} {_interval(result.success)}; {result.wall_time:.0f} s")
+    console.print(f"{option}: {state} after {result.steps} steps; own-origin success {_interval(result.success)}; {result.wall_time:.0f} s")
     if entry:
         console.print(f"published to {entry.path}")
 

@@ -30,9 +30,7 @@ from retread.domains.training import default_run_dir
 from retread.experiments.evaluation.ledger import Ledger
 from retread.experiments.evaluation.protocol import load_report, sequence_label
 from retread.planning.htn import task_domain, task_names
-from retread.skills.rollout import SOURCE_CODES
 from retread.skills.zoo import short_id
-from retread.stats import rate_with_interval
 
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = ROOT / "docs" / "figures"
@@ -217,30 +215,6 @@ def zoo_section(library: Library) -> list[str]:
             "check during training; wall time includes those rollouts.", "",
             *table(["option", "samples to convergence", "own-origin success", "eval success at each check", "wall time",
                     "command"], rows)]
-
-
-def recovery_section(library: Library) -> list[str]:
-    """Recovery variants (``retread train OPTION --recovery``) against the zoo's option, both from anywhere in INIT."""
-    rows = []
-    for option in library.domain.option_names:
-        entry = library.recovery(option)
-        if entry is None:
-            continue
-        m, own = entry.manifest, library.record(option).episodes
-        probes = own.extras["success"][own.extras["source"] == SOURCE_CODES["probe"]].astype(bool)
-        rows.append([option, f"{spent(m):,}" + ("" if m["converged"] else " (not converged)"),
-                     f"{ci(rate_with_interval(probes))} n={len(probes)}",
-                     f"{ci(m['success_own_origin'])} n={m['success_own_origin']['n']}", curve(m["curve"]),
-                     f"`{m['command']}`"])
-    if not rows:
-        return []
-    return [f"### Recovery variants (`{rel(library.root)}/recovery/<option>/manifest.json`)", "",
-            "A replan starts where a failure left the scene; its first option runs as the option's recovery variant: "
-            "the zoo's option fine-tuned from anywhere in its INIT (the probe stager) and from its own origin. Success "
-            "from the probe stager: the zoo's option over its recorded probe episodes, the recovery variant over the "
-            "rollouts that form its result set.", "",
-            *table(["option", "samples", "zoo option, from anywhere in INIT", "recovery variant, from anywhere in INIT",
-                    "eval success at each check", "command"], rows)]
 
 
 def pairs_section(domain: str) -> list[str]:
@@ -644,7 +618,7 @@ def page() -> str:
     for domain in ordered_domains():
         library = Library.of(domain)
         lines += [f"## {domain}", ""]
-        for section in (zoo_section(library), recovery_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
+        for section in (zoo_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
                         unfinished_section(library), plans_section(library), plan_samples_section(domain, library), runs_section(domain), heldout_section(domain), protocol_section(domain), calibration_section(domain),
                         speed_section(domain)):
             text = with_ids("\n".join(section), library).strip("\n")

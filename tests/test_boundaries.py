@@ -109,9 +109,6 @@ USAGE = [
     (["adapt", "carry", "place", "--method", "origin", "--domain", "kinematic", "--seed", "-1"], "--seed must be"),
     (["predict", "pick_place", "--domain", "kinematic", "--threshold", "inf"], "--threshold must be a finite number"),
     (["run", "--bogus"], "No such option: --bogus"),
-    (["train", "reach", "--domain", "kinematic", "--bar", "0.9"], "--bar is the bar of a recovery variant"),
-    (["train", "reach", "--domain", "kinematic", "--recovery", "--reuse", "kinova3"], "drop --reuse, --run-dir"),
-    (["train", "reach", "--domain", "kinematic", "--recovery", "--bar", "1.5"], "--bar 1.5 is not a success rate"),
     # paths that cannot be written
     (["train", "lift", "--domain", "kinematic", "--run-dir", "/proc/retread-run"], "cannot work in /proc/retread-run"),
     (["plot", "samples", "--domain", "kinematic", "--out", "/proc/retread.png"], "cannot write /proc/retread"),

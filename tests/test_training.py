@@ -253,33 +253,3 @@ def test_a_negative_failure_penalty_is_refused(tmp_path):
     path.write_text("default: {failure_penalty: -5}\n")
     with pytest.raises(RetreadError, match="failure_penalty"):
         resolve(path, "reach")
-
-
-def test_a_recovery_variant_is_fine_tuned_from_the_zoo_option_and_judged_from_anywhere_in_init(tmp_path, monkeypatch):
-    import retread.domains.training as training
-    from retread.adaptation.library import Library
-    from retread.domains.base import Mixture
-    from retread.domains.training import recovery_job, train_recovery
-
-    domain = get_domain("kinematic")
-    if not (domain.zoo_dir / "reach" / "manifest.json").exists():
-        pytest.skip("kinematic reach not trained")
-    shutil.copytree(domain.zoo_dir / "reach", tmp_path / "zoo" / "reach")
-    job = recovery_job(domain, "reach", tmp_path / "zoo" / "reach" / "model.zip")
-    assert isinstance(job.make_env("train").start, Mixture) and isinstance(job.make_env("eval").start, BroadInit)
-    assert isinstance(job.make_env("record").start, BroadInit)
-
-    monkeypatch.setattr(training, "option_config", lambda d, o, **kw: tiny_config(kw["total_steps"]))
-    monkeypatch.chdir(tmp_path)  # the run folder goes under runs/ here
-    with pytest.raises(RetreadError, match="--bar 1.5 is not a success rate"):
-        train_recovery(domain, "reach", steps=300, bar=1.5, zoo=tmp_path / "zoo", progress=False, log=lambda _: None)
-    result, entry = train_recovery(domain, "reach", steps=300, bar=0.01, zoo=tmp_path / "zoo", progress=False,
-                                   log=lambda _: None)
-    assert result.converged and entry.path == tmp_path / "zoo" / "recovery" / "reach"
-    m = entry.manifest
-    reach = read_entry(tmp_path / "zoo" / "reach").manifest
-    assert m["kind"] == "recovery" and m["recovers"] == {"option": "reach", "model.zip": reach["files"]["model.zip"]}
-    assert m["command"].startswith("retread train reach --recovery --domain kinematic") and "--bar 0.01" in m["command"]
-    library = Library.of(domain, tmp_path / "zoo")
-    assert library.recovery("reach").path == entry.path and library.recovery("grasp") is None
-    assert library.record_of(library.recovery("reach")).name == "reach"

@@ -14,7 +14,7 @@ from retread.domains.base import Domain, OptionEnv
 from retread.errors import RetreadError
 from retread.skills.checkpoint import check_spaces
 from retread.skills.option import Option, SB3Policy
-from retread.skills.zoo import ZooEntry, entry_dir, list_entries, locate_entry, read_entry, recovery_dir, resolve_variant
+from retread.skills.zoo import ZooEntry, entry_dir, list_entries, locate_entry, read_entry, resolve_variant
 
 
 @dataclass
@@ -53,14 +53,7 @@ class Library:
                 f"the plan needs option {option!r}, which domain {self.domain.name!r} does not define; "
                 f"it defines {', '.join(self.domain.option_names)}"
             )
-        return self._read(locate_entry(self.root, option, self.variant_name(variant), self.domain.name))
-
-    def recovery(self, option: str) -> ZooEntry | None:
-        """``option``'s recovery variant (:func:`~retread.domains.training.train_recovery`), None if the zoo has none."""
-        path = recovery_dir(self.root, option)
-        return self._read(path) if (path / "manifest.json").exists() else None
-
-    def _read(self, path: Path) -> ZooEntry:
+        path = locate_entry(self.root, option, self.variant_name(variant), self.domain.name)
         known = self._verified.get(path)
         if known is None or known[0] != _signature(path, known[1]):
             entry = read_entry(path)
@@ -68,24 +61,19 @@ class Library:
         return known[1]
 
     def record(self, option: str, variant: str | None = None) -> OptionRecord:
-        return self.record_of(self.entry(option, variant))
-
-    def record_of(self, entry: ZooEntry) -> OptionRecord:
+        entry = self.entry(option, variant)
         return OptionRecord(
-            entry.option,
-            self.domain.spec(entry.option),
+            option,
+            self.domain.spec(option),
             entry.sample_set("origin"),
             entry.sample_set("result"),
             entry.sample_set("episodes"),
         )
 
     def option(self, option: str, variant: str | None = None) -> Option:
-        return self.option_of(self.entry(option, variant))
-
-    def option_of(self, entry: ZooEntry) -> Option:
+        entry = self.entry(option, variant)
         model = entry.model(observation_space=self._spaces[0], action_space=self._spaces[1])
-        return Option(self.domain.spec(entry.option), SB3Policy(model), model.observation_space, model.action_space,
-                      entry.manifest)
+        return Option(self.domain.spec(option), SB3Policy(model), model.observation_space, model.action_space, entry.manifest)
 
     @cached_property
     def _spaces(self):

@@ -14,9 +14,8 @@ from retread.skills.io import exclusive_dir
 from retread.skills.option import SB3Policy
 from retread.skills.rollout import SOURCE_CODES, episodes_set, merge_sets
 from retread.skills.samples import SampleSet
-from retread.skills.training import TrainingJob, TrainResult, has_checkpoint, probe_set, result_episodes, result_set_of, train
-from retread.skills.zoo import (ZooEntry, library_versions, locate_entry, named_dir, publish, read_entry, recovery_dir,
-                                resolve_variant)
+from retread.skills.training import TrainingJob, TrainResult, probe_set, result_episodes, result_set_of, train
+from retread.skills.zoo import ZooEntry, library_versions, locate_entry, named_dir, publish, read_entry, resolve_variant
 from retread.stats import rate_with_interval
 
 
@@ -116,50 +115,6 @@ def train_independent(
              "command": command + (f" --reuse {reuse.name}" if reuse is not None else "")},
             force=force,
         )
-    return result, entry
-
-
-#: share of a recovery run's episodes started from the option's own origin: it keeps the ends the plan's later
-#: options were repaired from (Kinova3 grasp was fine-tuned where reach really ends)
-RECOVERY_OWN_ORIGIN = 0.5
-
-
-def recovery_job(domain: Domain, option: str, warm_start: Path) -> TrainingJob:
-    """``option`` warm-started from ``warm_start``, half its episodes from its probe stager (anywhere in INIT) and half
-    from its own origin, judged from the probe stager alone: where a replan restarts it."""
-    start = Mixture([(BroadInit(), 1.0 - RECOVERY_OWN_ORIGIN), (OwnOrigin(), RECOVERY_OWN_ORIGIN)])
-    return option_job(domain, option, start=start, judged_from=BroadInit(), warm_start=warm_start)
-
-
-@validated(unchecked=("domain",))
-def train_recovery(domain: Domain, option: str, *, steps: int | None = None, seed: int | None = None,
-                   bar: float | None = None, force: bool = False, zoo: Path | None = None, progress: bool = True,
-                   log=print) -> tuple[TrainResult, ZooEntry]:
-    """Train ``option``'s recovery variant (:func:`recovery_job`) from the zoo's option, and publish it under
-    ``recovery/<option>`` once it converges (``bar``: the success from anywhere in INIT it must reach; default the
-    YAML's ``success_threshold``). A replan starts where a failure left the scene, outside the distribution the plan
-    was trained and repaired on (Kinova3: the hand raised over a standing cup, where the zoo's reach succeeds about
-    half the time); the executor runs the recovery variant there, the plan's own option everywhere else.
-    Resumes from its run folder, ``runs/<domain>/<option>-recovery-seed<seed>``. ``zoo``: the zoo folder to take the
-    option from and publish to (default: the domain's)."""
-    config = option_config(domain, option, total_steps=steps, seed=seed)
-    if bar is not None:
-        if not 0 < bar <= 1:
-            raise RetreadError(f"--bar {bar} is not a success rate; pass a number in (0, 1], e.g. --bar 0.9")
-        config.success_threshold = bar
-    zoo = Path(zoo) if zoo is not None else domain.zoo_dir
-    source = read_entry(locate_entry(zoo, option, None, domain.name))
-    run_dir = default_run_dir(domain, f"{option}-recovery", config.seed)
-    result = TrainResult.from_run(run_dir)
-    if result is None or not (result.converged or result.steps >= config.total_steps):
-        result = train(recovery_job(domain, option, source.path / "model.zip"), config, run_dir,
-                       resume=has_checkpoint(run_dir), progress=progress, log=log)
-    command = (f"retread train {option} --recovery --domain {domain.name} --seed {config.seed} --steps {config.total_steps}"
-               + (f" --bar {bar:g}" if bar is not None else ""))
-    entry = publish(run_dir, recovery_dir(zoo, option), {
-        "name": f"{option}-recovery", "kind": "recovery", "judged_from": "broad-init",
-        "recovers": {"option": option, "model.zip": source.manifest["files"]["model.zip"]}, "command": command,
-    }, force=force)
     return result, entry
 
 

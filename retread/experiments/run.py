@@ -65,11 +65,6 @@ class RunReport:
         launched = [e.steps[i].success for e in self.episodes for i in e.against_prediction]
         return sum(launched), len(launched)
 
-    def recovery_runs(self) -> tuple[int, int]:
-        """(options a replan ran as their recovery variant that succeeded, options it so ran)."""
-        ran = [e.steps[i].success for e in self.episodes for i in e.recovered_with]
-        return sum(ran), len(ran)
-
     def per_option(self) -> dict[str, dict]:
         """Success of each option over every time it was run (including after replanning)."""
         runs: dict[str, list[bool]] = {}
@@ -95,16 +90,15 @@ class RunReport:
                 "per_option": self.per_option(),
                 "recovered_by_replanning": dict(zip(("successes", "of_first_pass_failures"), self.recovered())),
                 "launched_against_prediction": dict(zip(("successes", "of_launches"), self.against_prediction())),
-                "recovery_variant_runs": dict(zip(("successes", "of_runs"), self.recovery_runs())),
                 "mean_replans": float(np.mean([e.replans for e in self.episodes])) if self.episodes else 0.0,
             },
         }
 
 
-def _run_episodes(domain: str, zoo, task: str, variants: dict, max_replans: int, recover: bool, seeds: list[int],
+def _run_episodes(domain: str, zoo, task: str, variants: dict, max_replans: int, seeds: list[int],
                   on_episode: Callable[[EpisodeReport], None] | None = None) -> list[EpisodeReport]:
     """One worker's share: its own simulator and policies, the episodes of ``seeds`` in order."""
-    executor = Executor(Library.of(domain, zoo), task, variants, max_replans=max_replans, recover=recover)
+    executor = Executor(Library.of(domain, zoo), task, variants, max_replans=max_replans)
     episodes = []
     try:
         for seed in seeds:
@@ -130,7 +124,6 @@ def plan_and_execute(
     budget: int = DEFAULT_REPAIR_BUDGET,
     target: float = DEFAULT_TARGET,
     workers: int = 1,
-    recover: bool = True,
     on_episode: Callable[[int, EpisodeReport], None] | None = None,
     log: Callable[[str], None] = print,
 ) -> RunReport:
@@ -140,8 +133,6 @@ def plan_and_execute(
     env steps (``auto``: for the whole plan, until its predicted success reaches ``target``; a named method: each).
     Episode ``e`` runs with seed ``seed + e`` whatever ``workers`` is, so the report is the same for any
     worker count; ``workers > 1`` runs chunks of episodes on a process pool, one simulator per worker.
-    A replan's first option runs as the zoo's recovery variant of it, if there is one, unless ``recover`` is False or
-    ``method`` is ``none`` (the independent options alone).
     """
     choose("method", method, method_names())
     domain = task_domain(task, domain)
@@ -154,7 +145,7 @@ def plan_and_execute(
     prediction = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed, variants=fixes.variants) if fixes.variants else independent
     report = RunReport(task, library.domain.name, method, independent, prediction, fixes)
     seeds = [seed + e for e in range(episodes)]
-    share = (library.domain.name, library.zoo, task, prediction.variants, max_replans, recover and method != "none")
+    share = (library.domain.name, library.zoo, task, prediction.variants, max_replans)
 
     def record(episode: EpisodeReport) -> None:
         report.episodes.append(episode)

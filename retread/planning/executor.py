@@ -30,8 +30,6 @@ class EpisodeReport:
     end_reason: str = ""
     #: indices into ``steps`` of the options launched though predicted to fail, because the plan had nothing else
     against_prediction: list[int] = field(default_factory=list)
-    #: indices into ``steps`` of the options a replan ran as their recovery variant
-    recovered_with: list[int] = field(default_factory=list)
 
 
 #: an option predicted to succeed less often than this from where the plan stands is not launched
@@ -50,14 +48,11 @@ class Executor:
     The episode ends early where no option can run: the option that just failed at its very start (INIT false, or
     a constraint broken on its first step, as by a tipped cup) is the one the plan from there starts with.
     Before a replan after an option that ran and failed, the domain's :meth:`~retread.domains.base.Domain.settle_action`
-    runs for up to ``settle_steps`` steps (Kinova3: with nothing in hand, open and raise the hand).
-    A replan starts where the failure left the scene, not where the plan was repaired to start: its first option
-    runs as the zoo's recovery variant of it where there is one (``retread train OPTION --recovery``), unless
-    ``recover`` is False."""
+    runs for up to ``settle_steps`` steps (Kinova3: with nothing in hand, open and raise the hand)."""
 
     def __init__(self, library: Library, task: str, variants: dict[str, str | None] | None = None,
                  max_replans: int = DEFAULT_MAX_REPLANS,
-                 min_competence: float = MIN_COMPETENCE, settle_steps: int = SETTLE_STEPS, recover: bool = True):
+                 min_competence: float = MIN_COMPETENCE, settle_steps: int = SETTLE_STEPS):
         self.library, self.task, self.max_replans, self.min_competence = library, task, max_replans, min_competence
         self.settle_steps = settle_steps
         self.domain = library.domain
@@ -69,19 +64,15 @@ class Executor:
         self.runner = ChainRunner(self.domain, list(self.policies))
         oracle = library.oracle()
         self.competence = {name: oracle.competence(library.record(name, self.variants.get(name))) for name in needed}
-        recoveries = {name: library.recovery(name) for name in needed} if recover else {}
-        self.recovery = {name: (library.option_of(entry).policy, oracle.competence(library.record_of(entry)))
-                         for name, entry in recoveries.items() if entry is not None}
 
-    def launch_check(self, option: str, recovering: bool = False) -> str:
+    def launch_check(self, option: str) -> str:
         """Why ``option`` is not launched from the simulator's current state ("" if it is).
 
         Only a prediction of failure holds an option back, not a start outside its recorded ones: Kinova3 lift was
         trained from staged grasps 0.2 mm apart, so every real grasp lies outside them, and lift still succeeds
         from 94 % of them."""
         embedded = self.domain.oracle_embedding(self.domain.layout.view(self.runner.sim.features()[None]))
-        competence = self.recovery[option][1] if recovering else self.competence[option]
-        predicted = float(competence.predict(embedded)[0])
+        predicted = float(self.competence[option].predict(embedded)[0])
         return f"predicted to succeed {predicted:.0%} from here" if predicted < self.min_competence else ""
 
     def facts(self) -> dict[str, bool]:
@@ -91,11 +82,10 @@ class Executor:
         report = EpisodeReport(seed, False)
         plan, start, step_seed = list(self.first_plan), OwnOrigin(), seed
         while True:
-            for position, step in enumerate(plan):
+            for step in plan:
                 if step.option not in self.policies:
                     raise RetreadError(f"plan step {step} has no trained option; run `retread train {step.option} --domain {self.domain.name}`")
-                recovering = report.replans > 0 and position == 0 and step.option in self.recovery
-                why = "" if step_seed is not None else self.launch_check(step.option, recovering)
+                why = "" if step_seed is not None else self.launch_check(step.option)
                 if why and self._plan_from_here_starts_with() != step.option:
                     state = self.runner.sim.get_state()
                     features = self.runner.sim.features()
@@ -104,10 +94,7 @@ class Executor:
                     break
                 if why:
                     report.against_prediction.append(len(report.steps))
-                if recovering:
-                    report.recovered_with.append(len(report.steps))
-                policy = self.recovery[step.option][0] if recovering else self.policies[step.option]
-                outcome = self.runner.run_option(step.option, policy, start=start, seed=step_seed)
+                outcome = self.runner.run_option(step.option, self.policies[step.option], start=start, seed=step_seed)
                 start, step_seed = Continue(), None
                 report.steps.append(outcome)
                 if not outcome.success:

@@ -31,7 +31,6 @@ from retread.skills.io import atomic_path, sha256_file, write_json_atomic
 from retread.skills.samples import SampleSet
 
 ADAPTED, PARTIAL = "adapted", "partial"  # the folders of converged and of unconverged adaptations
-RECOVERY = "recovery"  # the folder of recovery variants: an option fine-tuned to restart from anywhere in its INIT
 ARTIFACTS = ("model.zip", "origin.npz", "result.npz", "episodes.npz", "config.yml")
 NAME_MAX = 255  # bytes in one folder name (Linux, macOS): os.stat fails with ENAMETOOLONG on a longer one
 VERSIONED = ("retread", "robosuite", "mujoco", "stable-baselines3", "torch", "gymnasium", "numpy", "gtpyhop")
@@ -147,11 +146,6 @@ def entry_dir(root: Path, option: str, variant: str | None = None) -> Path:
     return named_dir(root / ADAPTED, variant)
 
 
-def recovery_dir(root: Path, option: str) -> Path:
-    """Where ``option``'s recovery variant lives in the zoo at ``root`` (``retread train OPTION --recovery``)."""
-    return Path(root) / RECOVERY / option
-
-
 def adapted_dir(root: Path, variant: str, converged: bool) -> Path:
     """Where an adaptation is published: under ``adapted/`` if it converged, else under ``partial/``."""
     return named_dir(root / (ADAPTED if converged else PARTIAL), variant)
@@ -215,7 +209,7 @@ def _percent(success: dict) -> str:
 
 def check_publishable(run_dir: Path, dest: Path, report: dict, kind: str | None, force: bool) -> None:
     """Refuse what would lower the zoo: an empty run always; without ``force`` an independent option that did not
-    converge, nor a recovery variant (the plan runs either as if trained; an adapted one is kept as partial, never used as converged) and a
+    converge (the plan runs it as if trained; an adapted one is kept as partial, never used as converged) and a
     run that measures below the entry at ``dest`` (or did not converge where the entry did)."""
     kept = f"the run is kept in {run_dir}, nothing in the zoo was changed"
     for name in ("origin.npz", "result.npz"):
@@ -225,7 +219,7 @@ def check_publishable(run_dir: Path, dest: Path, report: dict, kind: str | None,
     if force:
         return
     ran = f"{run_dir} ran {report['steps']} steps, own-origin success {_percent(report['success'])}"
-    if kind in ("independent", "recovery") and not report["converged"]:
+    if kind == "independent" and not report["converged"]:
         raise RetreadError(f"{ran} and did not converge: not published to {dest} ({kept}); resume it with more steps "
                            "(--resume --steps), or pass --force to publish it anyway")
     if (dest / "manifest.json").exists():

@@ -357,18 +357,31 @@ def test_a_held_cup_stays_held_while_a_pad_contact_flickers(domain, sim, option)
     assert not spec.holds("maintain", view(slipped))
 
 
-def test_after_a_failure_the_hand_lets_go_and_rises_unless_it_holds_the_cup(domain, sim):
-    """Before a replan, with nothing in hand, the gripper opens and the hand rises (a finger leaning the cup lets go
-    of it); a held cup is kept, contact flicker or not."""
-    from retread.domains.kinova3 import SETTLE_ACTION
+def test_after_a_failure_the_hand_lets_go_and_goes_home_unless_it_holds_the_cup(domain, sim):
+    """Before a replan, with nothing in hand, the gripper opens and the hand goes home, straight up first while it is
+    below the cup's top (a finger leaning the cup lets go of it); a held cup is kept, contact flicker or not."""
+    from retread.domains.kinova3 import HOME_EE_POS, HOME_REACHED
+    from retread.planning.executor import SETTLE_STEPS
 
-    free = stage(domain, sim, "grasp", np.random.default_rng(20))
+    free = stage(domain, sim, "grasp", np.random.default_rng(20))  # the open hand around the cup
     action = domain.settle_action(free)
-    assert np.array_equal(action, SETTLE_ACTION) and action[2] > 0 and action[6] < 0  # up, gripper open
+    assert action[6] < 0 and action[2] > 0 and np.allclose(action[:2], 0.0)  # gripper open; up, not across
     held = stage(domain, sim, "lift", np.random.default_rng(20))
     assert domain.settle_action(held) is None
     held[LAYOUT.slice("grasped")] = 0.0
     assert domain.settle_action(held) is None  # fingers still closed on it
+
+    rng = np.random.default_rng(21)
+    for _ in range(3):  # from anywhere over the table, tilted and turned: home within the executor's settle steps
+        stage(domain, sim, "reach", rng, kind="probe")
+        for steps in range(SETTLE_STEPS):
+            action = domain.settle_action(sim.features())
+            if action is None:
+                break
+            sim.step(action)
+        view = LAYOUT.view(sim.features()[None])
+        assert action is None and np.linalg.norm(view["ee_pos"][0] - HOME_EE_POS) < HOME_REACHED[0], steps
+        assert domain.spec("reach").holds("init", view)[0]
 
 
 def test_place_is_trained_to_hold_the_cup_until_it_is_on_the_table(domain, sim):

@@ -355,8 +355,8 @@ class Domain(ABC):
         """Symbolic abstraction of one state for the planner (e.g. holding, lifted, placed)."""
 
     def settle_action(self, features: np.ndarray) -> np.ndarray | None:
-        """The action the arm repeats while the scene settles after a failed option, before the plan is made again
-        from where it then stands (None, the default: the plan is made at once)."""
+        """The next action while the scene settles after a failed option, before the plan is made again from where
+        it then stands; None ends the settling (the default: the plan is made at once)."""
         return None
 
     def oracle_embedding(self, features) -> np.ndarray:

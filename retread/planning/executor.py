@@ -34,8 +34,9 @@ class EpisodeReport:
 
 #: an option predicted to succeed less often than this from where the plan stands is not launched
 MIN_COMPETENCE = 0.05
-#: env steps the scene settles for after a failed option, before the plan is made again (Kinova3: a second)
-SETTLE_STEPS = 20
+#: env steps the scene may settle for after a failed option, before the plan is made again (Kinova3: 4 s, in which
+#: the hand gets home from anywhere over the table: 26-65 steps measured)
+SETTLE_STEPS = 80
 
 
 class Executor:
@@ -48,7 +49,8 @@ class Executor:
     The episode ends early where no option can run: the option that just failed at its very start (INIT false, or
     a constraint broken on its first step, as by a tipped cup) is the one the plan from there starts with.
     Before a replan after an option that ran and failed, the domain's :meth:`~retread.domains.base.Domain.settle_action`
-    runs for up to ``settle_steps`` steps (Kinova3: with nothing in hand, open and raise the hand)."""
+    runs for up to ``settle_steps`` steps (Kinova3: with nothing in hand, open it and take it home, where reach was
+    trained to start)."""
 
     def __init__(self, library: Library, task: str, variants: dict[str, str | None] | None = None,
                  max_replans: int = DEFAULT_MAX_REPLANS,

@@ -20,9 +20,11 @@ from __future__ import annotations
 import importlib
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from retread.domains.base import Domain, Stager
 from retread.domains.kinova3 import door_options
+from retread.domains.kinova3.constants import CUP_HALF_HEIGHT, EE_DOWN_QUAT
 from retread.domains.kinova3.options import (CONTENTS_FEATURE, LAYOUT, OPTION_NAMES, SPECS, cup_axis_cos, in_hand,
                                              in_hand_pose)
 from retread.domains.kinova3.options import facts as _facts
@@ -40,8 +42,27 @@ def hand_embedding(features, obj: str) -> list[np.ndarray]:
             np.atleast_1d(features["grasped"])]
 
 
-#: OSC delta up at 1 cm per step, gripper open: clear of a cup in 20 steps (a second), whatever the hand was doing
-SETTLE_ACTION = np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0, -1.0])
+#: where robosuite's reset puts the grip site, pointing down: the mean of reach's origin set (home joints +
+#: N(0, 0.02) noise; 1-1.4 cm spread), so a hand sent there restarts reach where it was trained to start
+HOME_EE_POS = np.array([-0.127, -0.025, 0.960])
+HOME_REACHED = (0.01, 0.05)  # m, rad: home, within reach's own spread
+HOMING_STEP = (0.4, 1.0)  # of the OSC's 5 cm and 0.1 rad per step at 1.0: 2 cm, and as fast as it turns
+CLEARANCE = 0.03  # m over the cup's top before the hand moves across: low, it would sweep the cup over
+
+
+def homing_action(view) -> np.ndarray | None:
+    """One OSC step of the open hand towards home (None once there): straight up first while it is below the cup's
+    top, then to the home position and orientation."""
+    ee, quat = view["ee_pos"][0], view["ee_quat"][0]
+    move = HOME_EE_POS - ee
+    if ee[2] < view["cup_pos"][0, 2] + CUP_HALF_HEIGHT + CLEARANCE:
+        move[:2] = 0.0
+    turn = (Rotation.from_quat(EE_DOWN_QUAT, scalar_first=True)
+            * Rotation.from_quat(quat, scalar_first=True).inv()).as_rotvec()  # world frame, as OSC takes it
+    if np.linalg.norm(HOME_EE_POS - ee) < HOME_REACHED[0] and np.linalg.norm(turn) < HOME_REACHED[1]:
+        return None
+    return np.concatenate([np.clip(move / 0.05, -HOMING_STEP[0], HOMING_STEP[0]),
+                           np.clip(turn / 0.1, -HOMING_STEP[1], HOMING_STEP[1]), [-1.0]])
 
 
 class _Kinova3Scene(Domain):
@@ -76,10 +97,12 @@ class Kinova3Domain(_Kinova3Scene):
         return SPECS
 
     def settle_action(self, features: np.ndarray) -> np.ndarray | None:
-        """With nothing in hand: open the gripper and raise the hand. A failed reach or grasp often leaves a finger
-        leaning the cup or the gripper half closed, and reach starts only from an open gripper beside an upright cup:
-        released, a leaning cup stands up or falls, and the plan is made from what it did."""
-        return None if in_hand(self.layout.view(np.asarray(features)[None]))[0] else SETTLE_ACTION.copy()
+        """With nothing in hand: open the gripper and take the hand home (:func:`homing_action`), where reach was
+        trained to start. A failed reach or grasp often leaves a finger leaning the cup or the gripper half closed:
+        released, a leaning cup stands up or falls, and the plan is made from what it did. From where a failure
+        leaves the hand (over the cup, or a metre off after a place) the zoo's reach succeeds about half the time."""
+        view = self.layout.view(np.asarray(features)[None])
+        return None if in_hand(view)[0] else homing_action(view)
 
     def facts(self, features: np.ndarray) -> dict[str, bool]:
         return _facts(features)

@@ -15,6 +15,7 @@ import json
 import shlex
 import sys
 import time
+from datetime import datetime, timezone
 from pathlib import Path
 
 import retread
@@ -44,6 +45,7 @@ def main() -> None:
     path = args.json or FIGURES / f"run-{report.domain}-{args.method}.json"
     path.write_text(json.dumps({"command": shlex.join(["python", "benchmarks/task_success.py", *sys.argv[1:]]),
                                 "episodes": args.episodes, "seed": args.seed, "workers": args.workers,
+                                "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                                 "wall_time_s": wall, **report.to_dict()}, indent=2, default=float) + "\n")
     print(f"wrote {path}")
 

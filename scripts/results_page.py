@@ -148,7 +148,7 @@ def protocol_runs_auto_plan(domain: str) -> bool:
 def headline_rows(domain: str) -> list[tuple[str, dict[str, tuple[str, str]]]]:
     """(what, {method: (value, the command that measured it)}) for the whole task and the paper's protocol."""
     # the newest held-out seeds when there are any: development seeds were tuned on
-    heldout = sorted(task_runs(domain, "heldout"), key=lambda run: -run["seed"])
+    heldout = heldout_runs(domain)
     newest = {run["method"]: run for run in heldout if run["seed"] == heldout[0]["seed"]} if heldout else {}
     runs = {}
     for method in HEADLINE_METHODS:
@@ -495,10 +495,20 @@ def runs_section(domain: str) -> list[str]:
                     "command"], rows)]
 
 
+def heldout_runs(domain: str) -> list[dict]:
+    """The held-out whole-task runs, the newest seed range first (by ``measured_at``: a range is chosen once, and a
+    later one may be lower), each range's methods in order."""
+    runs = sorted(task_runs(domain, "heldout"), key=lambda run: run["method"])
+    latest = {}
+    for run in runs:
+        latest[run["seed"]] = max(latest.get(run["seed"], ""), run["measured_at"])
+    return sorted(runs, key=lambda run: (latest[run["seed"]], run["seed"]), reverse=True)
+
+
 def heldout_section(domain: str) -> list[str]:
     """The whole task on seeds never used in development (``docs/figures/heldout-<domain>-<method>-<seed>.json``),
-    newest seed first: each seed is used once, and an earlier one stays as what it measured then."""
-    runs = sorted(task_runs(domain, "heldout"), key=lambda run: (-run["seed"], run["method"]))
+    newest first: each seed is used once, and an earlier one stays as what it measured then."""
+    runs = heldout_runs(domain)
     if not runs:
         return []
     rows = []

@@ -28,7 +28,8 @@ from retread.defaults import DEFAULT_DOMAIN
 from retread.domains import domain_names
 from retread.domains.training import default_run_dir
 from retread.experiments.evaluation.ledger import Ledger
-from retread.experiments.evaluation.protocol import load_report, sequence_label
+from retread.errors import RetreadError
+from retread.experiments.evaluation.protocol import load_report, method_variants, sequence_label
 from retread.planning.htn import task_domain, task_names
 from retread.skills.zoo import short_id
 
@@ -337,7 +338,22 @@ def plan_samples_section(domain: str, library: Library) -> list[str]:
             "entries it was warm-started from, in env steps (to convergence, else every step run). Runs that no entry "
             "of the plan descends from are not counted.", "",
             *table(["option", "entry ← the entry it continues", "samples"], rows),
-            f"Total: **{total:,}** env steps, {ratio}.", ""]
+            f"Total: **{total:,}** env steps, {ratio}.", "", *origin_plan_samples(library, run["prediction"]["options"], total)]
+
+
+def origin_plan_samples(library: Library, plan: list[str], total: int) -> list[str]:
+    """What the paper's Origin cost for the whole plan: every pair, each chained from the one before (the entries
+    ``retread evaluate --variants origin`` runs), against ``total``."""
+    try:
+        variants = method_variants(library, plan, "origin", log=lambda _: None)
+    except RetreadError as missing:
+        return [f"The paper's Origin for the whole plan is not complete: {missing}", ""]
+    entries = [library.entry(option, variant).manifest for option, variant in variants.items()]
+    origin = sum(spent(m) for m in entries)
+    parts = ", ".join(f"{m['option']} `{short_id(m['name'])}` {spent(m):,}" for m in entries)
+    return [f"The paper's Origin for the whole plan (every pair, each retrained from where the one before really "
+            f"ends, as `retread evaluate --variants origin` runs it): **{origin:,}** env steps ({parts}); the plan "
+            f"above took {total / origin:.2f}× that.", ""]
 
 
 # what a domain's manifests measured under an option definition it has since changed (each keeps what it measured)

@@ -21,7 +21,6 @@ policy_kwargs:
   net_arch:
   - 256
   - 256
-  use_sde: false
 probe_episodes: 500
 result_episodes: 1000
 reward_scale: 1.0

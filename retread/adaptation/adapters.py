@@ -546,11 +546,11 @@ def pair_label(library: Library, manifest: dict) -> str:
     """An adapted entry's pair as the plan runs it: ``carry→place``, with the option run before the upstream
     (``lift→carry→place``) and an adapted upstream it chains from, marked by its method
     (``lift→carry[rm-support-finetune]→place``, ``lift→carry[origin]→place``); the options run before it,
-    if it was made in a context (``reach→grasp→lift→carry[rm-support-finetune]→place``)."""
+    if it was made in a context (``reach→grasp→lift→carry[rm-support-finetune]→place``), an adapted one by its id."""
     upstream, downstream = manifest.get("pair") or ("?", "?")
     chained_from = manifest.get("upstream_variant")
     context = as_context(manifest.get("context"))
-    before = "".join(f"{name}→" for name in context_names(context or ()))
+    before = "".join(f"{short_id(name)}→" for name in context_names(context or ()))
     if chained_from and library.has(upstream, chained_from):
         chained = library.entry(upstream, chained_from).manifest
         if context:  # its own context says what ran before the upstream
@@ -560,7 +560,7 @@ def pair_label(library: Library, manifest: dict) -> str:
             if chained["option"] == chained["pair"][0]:  # a result method: drop the pair's downstream, which is this one's
                 label = label.rsplit("→", 1)[0]
         return f"{label}[{chained['method']}]→{downstream}"
-    return f"{before}{chained_from or upstream}→{downstream}"
+    return f"{before}{short_id(chained_from) if chained_from else upstream}→{downstream}"
 
 
 def measure_pair(library: Library, upstream: tuple[str, str | None], downstream: tuple[str, str | None], episodes: int,

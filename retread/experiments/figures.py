@@ -136,7 +136,9 @@ def training_samples_bars(library, path: Path) -> Path:
 
     independent = [r for r in rows if r["kind"] == "independent"]
     adapted = [r for r in rows if r["kind"] == "adapted"]
-    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={"width_ratios": [1, 3]})
+    # the slanted pair labels under the bars take about 0.05 in. of height per character
+    longest = max((len(r["pair"]) for r in adapted), default=0)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 3.5 + 0.05 * longest), gridspec_kw={"width_ratios": [1, 3]})
     if independent:
         bars = left.bar([r["pair"] for r in independent], [r["samples"] or 0 for r in independent], color="tab:blue",
                         edgecolor="black")

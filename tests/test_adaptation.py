@@ -128,6 +128,8 @@ def test_a_longer_context_is_rolled_out_and_a_downstream_method_trains_from_wher
     again = get_adapter("origin").adapt(library, "carry", "place", TINY_BUDGET, context=context, measure_episodes=2,
                                         log=lambda _: None)
     assert again.cached and again.variant == adapted.variant
+    # with no budget at all (retread run's default: only what the zoo has) the zoo's entry is reused too
+    assert get_adapter("origin").adapt(library, "carry", "place", 0, context=context, log=lambda _: None).cached
     # a resume reuses the saved states only if the same policies made them
     ctx = PairToAdapt(library, library.record("carry"), library.record("place"), 0, context=context)
     said = []

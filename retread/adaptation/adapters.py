@@ -410,8 +410,8 @@ class Adapter(ABC):
         retrained = self.retrained(upstream, downstream)
         variant = self.variant(upstream, downstream, upstream_variant, context, *against)
         cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context, *against)
-        config = option_config(domain, retrained, total_steps=budget, seed=seed)
         if cached is None and budget < minimum_budget(domain, retrained):  # what is in the zoo is reused whatever it cost
+            config = option_config(domain, retrained)
             raise RetreadError(
                 f"a budget of {budget} steps cannot converge: training first collects {config.algo_kwargs.get('learning_starts', 100)} "
                 f"random steps and evaluates every {config.eval_every}; use --budget {minimum_budget(domain, retrained)} or more"
@@ -430,6 +430,7 @@ class Adapter(ABC):
                               before, after, cached, cached=True, note=note,
                               upstream_variant=upstream_variant, context=context, then=then,
                               downstream_variant=downstream_variant)
+        config = option_config(domain, retrained, total_steps=budget, seed=seed)
         run_dir = adaptation_run_dir(domain, variant, seed)
         with exclusive_dir(run_dir, "adapted"):  # from measuring before to measuring after: a second request is refused at once
             self.prepare(pair, run_dir, min(config.result_episodes, self.context_rollouts), log)

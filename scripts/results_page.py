@@ -346,8 +346,8 @@ def origin_plan_samples(library: Library, plan: list[str], total: int) -> list[s
     ``retread evaluate --variants origin`` runs), against ``total``."""
     try:
         variants = method_variants(library, plan, "origin", log=lambda _: None)
-    except RetreadError as missing:
-        return [f"The paper's Origin for the whole plan is not complete: {missing}", ""]
+    except RetreadError:  # not run on every pair of this plan
+        return []
     entries = [library.entry(option, variant).manifest for option, variant in variants.items()]
     origin = sum(spent(m) for m in entries)
     parts = ", ".join(f"{m['option']} `{short_id(m['name'])}` {spent(m):,}" for m in entries)

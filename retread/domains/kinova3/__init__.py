@@ -24,7 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from retread.domains.base import Domain, Stager
 from retread.domains.kinova3 import door_options
-from retread.domains.kinova3.constants import CUP_HALF_HEIGHT, EE_DOWN_QUAT
+from retread.domains.kinova3.constants import CUP_HALF_HEIGHT, EE_DOWN_QUAT, OSC_MAX_ROTATION, OSC_MAX_TRANSLATION
 from retread.domains.kinova3.options import (CONTENTS_FEATURE, LAYOUT, OPTION_NAMES, SPECS, cup_axis_cos, in_hand,
                                              in_hand_pose)
 from retread.domains.kinova3.options import facts as _facts
@@ -46,7 +46,7 @@ def hand_embedding(features, obj: str) -> list[np.ndarray]:
 #: N(0, 0.02) noise; 1-1.4 cm spread), so a hand sent there restarts reach where it was trained to start
 HOME_EE_POS = np.array([-0.127, -0.025, 0.960])
 HOME_REACHED = (0.01, 0.05)  # m, rad: home, within reach's own spread
-HOMING_STEP = (0.4, 1.0)  # of the OSC's 5 cm and 0.1 rad per step at 1.0: 2 cm, and as fast as it turns
+HOMING_STEP = (0.4, 1.0)  # of the OSC's most per step: 2 cm, and as fast as it turns
 CLEARANCE = 0.03  # m over the cup's top before the hand moves across: low, it would sweep the cup over
 
 
@@ -61,8 +61,8 @@ def homing_action(view) -> np.ndarray | None:
             * Rotation.from_quat(quat, scalar_first=True).inv()).as_rotvec()  # world frame, as OSC takes it
     if np.linalg.norm(HOME_EE_POS - ee) < HOME_REACHED[0] and np.linalg.norm(turn) < HOME_REACHED[1]:
         return None
-    return np.concatenate([np.clip(move / 0.05, -HOMING_STEP[0], HOMING_STEP[0]),
-                           np.clip(turn / 0.1, -HOMING_STEP[1], HOMING_STEP[1]), [-1.0]])
+    return np.concatenate([np.clip(move / OSC_MAX_TRANSLATION, -HOMING_STEP[0], HOMING_STEP[0]),
+                           np.clip(turn / OSC_MAX_ROTATION, -HOMING_STEP[1], HOMING_STEP[1]), [-1.0]])
 
 
 class _Kinova3Scene(Domain):

@@ -20,6 +20,11 @@ CUP_HALF_HEIGHT = 0.045  # the cup is 9 cm tall; cup_pos is its centre
 TARGET_RADIUS = 0.045
 TARGET_HALF_HEIGHT = 0.001
 
+#: OSC output per step at |action| = 1: 5 cm (robosuite's default) and 0.1 rad. Robosuite's default 0.5 rad
+#: lets random exploration flip the gripper upwards within a few steps, and no option needs to turn fast.
+OSC_MAX_TRANSLATION = 0.05
+OSC_MAX_ROTATION = 0.1
+
 #: what the cup holds (the paper's "context", V.A): -1 empty, 0 none, 1 full
 CUP_CONTENTS = (-1, 0, 1)
 CUP_MASS = {-1: 0.10, 0: 0.15, 1: 0.30}

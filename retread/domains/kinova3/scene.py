@@ -25,6 +25,8 @@ from retread.domains.kinova3.constants import (
     CUP_MASS,
     CUP_RADIUS,
     MIN_SEPARATION,
+    OSC_MAX_ROTATION,
+    OSC_MAX_TRANSLATION,
     PLACEMENT_X,
     PLACEMENT_Y,
     TABLE_FULL_SIZE,
@@ -47,10 +49,6 @@ CUP_RGBA = (0.1, 0.75, 0.2, 1.0)
 TARGET_RGBA = (0.1, 0.9, 0.2, 0.5)
 
 
-#: OSC output per step at |action| = 1: 5 cm (robosuite's default) and 0.1 rad. Robosuite's default 0.5 rad
-#: lets random exploration flip the gripper upwards within a few steps, and no option needs to turn fast.
-OSC_MAX_TRANSLATION = 0.05
-OSC_MAX_ROTATION = 0.1
 
 
 def kinova3_osc_config() -> dict:

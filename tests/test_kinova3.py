@@ -357,6 +357,17 @@ def test_a_held_cup_stays_held_while_a_pad_contact_flickers(domain, sim, option)
     assert not spec.holds("maintain", view(slipped))
 
 
+def test_the_homing_rotation_is_scipys_without_importing_it():
+    from scipy.spatial.transform import Rotation
+
+    from retread.domains.kinova3 import rotation_to
+
+    quats = np.random.default_rng(0).normal(size=(200, 2, 4))
+    for q, goal in quats / np.linalg.norm(quats, axis=2, keepdims=True):
+        expected = (Rotation.from_quat(goal, scalar_first=True) * Rotation.from_quat(q, scalar_first=True).inv()).as_rotvec()
+        assert np.allclose(rotation_to(q, goal), expected, atol=1e-9)
+
+
 def test_after_a_failure_the_hand_lets_go_and_goes_home_unless_it_holds_the_cup(domain, sim):
     """Before a replan, with nothing in hand, the gripper opens and the hand goes home, straight up first while it is
     below the cup's top (a finger leaning the cup lets go of it); a held cup is kept, contact flicker or not."""

@@ -20,7 +20,6 @@ from __future__ import annotations
 import importlib
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from retread.domains.base import Domain, Stager
 from retread.domains.kinova3 import door_options
@@ -50,6 +49,17 @@ HOMING_STEP = (0.4, 1.0)  # of the OSC's most per step: 2 cm, and as fast as it 
 CLEARANCE = 0.03  # m over the cup's top before the hand moves across: low, it would sweep the cup over
 
 
+def rotation_to(q: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """The world-frame rotation vector (as OSC takes it) from orientation ``q`` to ``goal``, both (w, x, y, z):
+    goal * conj(q), in numpy (importing scipy's rotations here would cost every ``import retread``)."""
+    w1, v1, w2, v2 = goal[0], goal[1:], q[0], -q[1:]
+    w, v = w1 * w2 - v1 @ v2, w1 * v2 + w2 * v1 + np.cross(v1, v2)
+    if w < 0:  # the shorter way round
+        w, v = -w, -v
+    norm = np.linalg.norm(v)
+    return v * (2.0 * np.arctan2(norm, w) / norm) if norm > 1e-12 else np.zeros(3)
+
+
 def homing_action(view) -> np.ndarray | None:
     """One OSC step of the open hand towards home (None once there): straight up first while it is below the cup's
     top, then to the home position and orientation."""
@@ -57,8 +67,7 @@ def homing_action(view) -> np.ndarray | None:
     move = HOME_EE_POS - ee
     if ee[2] < view["cup_pos"][0, 2] + CUP_HALF_HEIGHT + CLEARANCE:
         move[:2] = 0.0
-    turn = (Rotation.from_quat(EE_DOWN_QUAT, scalar_first=True)
-            * Rotation.from_quat(quat, scalar_first=True).inv()).as_rotvec()  # world frame, as OSC takes it
+    turn = rotation_to(quat, EE_DOWN_QUAT)
     if np.linalg.norm(HOME_EE_POS - ee) < HOME_REACHED[0] and np.linalg.norm(turn) < HOME_REACHED[1]:
         return None
     return np.concatenate([np.clip(move / OSC_MAX_TRANSLATION, -HOMING_STEP[0], HOMING_STEP[0]),

@@ -10,11 +10,13 @@ docs/figures/calibration-kinematic.json, from benchmarks/calibration.py, meet as
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS
-from retread.experiments.calibration import calibrate
+from retread.experiments.calibration import calibrate, rescore
 
 
 @pytest.fixture(scope="module")
@@ -58,3 +60,11 @@ def test_the_handed_over_starts_are_kept_with_their_outcomes(calibration):
         features, success = calibration["handed_over"][f"{row['variant']}/{row['pair']}"]
         assert len(features) == len(success) == row["starts"]
         assert success.mean() == pytest.approx(row["measured"]["rate"])
+
+
+def test_rescoring_with_the_same_zoo_predicts_the_same(calibration):
+    """:func:`rescore` redoes every prediction from the kept runs: with nothing changed, exactly what was predicted."""
+    again = rescore(calibration, calibration["handed_over"], log=lambda line: None)
+    assert again["sequences"] == calibration["sequences"]
+    assert again["summary"] == calibration["summary"]
+    assert json.dumps(again["pairs"]) == json.dumps(calibration["pairs"])  # as text: an AUROC may be nan

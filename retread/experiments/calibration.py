@@ -17,7 +17,8 @@ runs:
   per-start estimators also their prediction at each handed-over start: per-start AUROC, Brier score, mean predicted,
   and the share of those starts among the option's recorded ones (:meth:`~retread.composability.oracle.RecordedStarts.covers`).
   ``handed_over`` keeps those starts' features and outcomes (``"<variant>/<pair>"``: (features, success)), so a
-  changed embedding or competence data can be scored on the same held-out episodes without running them again.
+  changed embedding or competence data can be scored on the same held-out episodes without running them again
+  (:func:`rescore`).
 """
 
 from __future__ import annotations
@@ -72,48 +73,107 @@ def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUT
     """Sequence and per-pair calibration of every estimator on ``task``'s plan on ``domain`` (see the module doc)."""
     library = Library.of(domain)
     plan = [step.option for step in htn.plan(task, initial_facts(task))]
-    oracles = {name: make_oracle(library, estimator=name) for name in ESTIMATORS}
+    scorer = Scorer(library)
     sequences, handovers, starts, variants = [], [], {}, {}
     for method in methods:
         mapping = variants[method] = method_variants(library, plan, method, log=log)
-        records = [library.record(option, mapping.get(option)) for option in plan]
         policies = [(option, library.option(option, mapping.get(option)).policy) for option in plan]
-        pairs = [oracles["competence"].pair(up, down) for up, down in zip(records, records[1:])]  # every estimate
+        records = scorer.records(plan, mapping)
         for i in range(len(plan) - 1):
             start = OwnOrigin() if mapping.get(plan[i]) is None else StatePool(records[i].origin.states)
             outcomes = measure_chain(library.domain, policies[i:], episodes, seed + i * POSITION_SEED_STRIDE, start)
             ok = np.array([prefix_success([vars(s) for s in o.steps], len(plan) - i) for o in outcomes])  # (episodes, options from i)
             for length in range(2, len(plan) - i + 1):
-                measured = rate_with_interval(ok[:, length - 1])
-                predictions = {name: predicted_sequence(oracle, records[i:i + length], pairs[i:i + length - 1], measured)
-                               for name, oracle in oracles.items()}
-                sequences.append({"variant": method, "sequence": sequence_label(plan[i:i + length]), "length": length,
-                                  "measured": measured, "predictions": predictions})
-                log(f"{method:<12} {sequences[-1]['sequence']:<30} measured {measured['rate']:6.1%} "
-                    f"[{measured['low']:.1%}, {measured['high']:.1%}]  predicted " + ", ".join(
-                        f"{name} {p['predicted']:.1%}" + (f" [{p['interval'][0]:.1%}, {p['interval'][1]:.1%}]" if p["interval"] else "")
-                        for name, p in predictions.items()))
+                sequences.append(scorer.sequence(method, mapping, plan[i:i + length], rate_with_interval(ok[:, length - 1])))
+                log(sequence_line(sequences[-1]))
             handed = [o.steps[1] for o in outcomes if len(o.steps) > 1]  # the downstream started where the upstream ended
             if handed:
-                up, down = records[i], records[i + 1]
-                embedded = library.domain.oracle_embedding(down.origin.layout.view(np.array([s.start_features for s in handed])))
-                success = np.array([s.success for s in handed])
-                p_up = up.own_success()
-                estimators = {}
-                for name, oracle in oracles.items():
-                    estimators[name] = {"pair_predicted": pairs[i].estimates[name].predicted_success / p_up if p_up else 0.0}
-                    if name in PER_START_ESTIMATORS:
-                        estimators[name].update(start_scores(oracle.success_model(down).predict(embedded), success))
-                starts[f"{method}/{plan[i]}-{plan[i + 1]}"] = (np.array([s.start_features for s in handed]), success)
-                handovers.append({"variant": method, "pair": f"{plan[i]}-{plan[i + 1]}", "starts": len(handed),
-                                  "covered": float(np.mean(oracles["competence"].competence(down).covers(embedded))),
-                                  "measured": rate_with_interval(success), "estimators": estimators})
-                log(f"{method:<12} {plan[i + 1]} from {plan[i]}'s real ends: measured {success.mean():.1%}; " + "; ".join(
-                    f"{name} AUROC {scores['auroc']:.2f}, Brier {scores['brier']:.3f}, predicted {scores['predicted']:.1%}"
-                    for name, scores in estimators.items() if name in PER_START_ESTIMATORS))
+                key = f"{method}/{plan[i]}-{plan[i + 1]}"
+                starts[key] = (np.array([s.start_features for s in handed]), np.array([s.success for s in handed]))
+                handovers.append(scorer.handover(method, mapping, plan[i], plan[i + 1], *starts[key]))
+                log(handover_line(handovers[-1]))
     return {"domain": library.domain.name, "task": task, "plan": plan, "variants": variants, "episodes": episodes, "seed": seed,
             "sequences": sequences, "pairs": handovers, "summary": {name: summary(sequences, name) for name in ESTIMATORS},
             "handed_over": starts}
+
+
+def rescore(result: dict, handed_over: dict, log: Callable[[str], None] = print) -> dict:
+    """``result`` of :func:`calibrate` (with the ``handed_over`` starts it kept) predicted again by the current zoo
+    and oracle: the measured rates and starts are kept, every prediction and score is redone. For a changed
+    embedding or competence data, on the same held-out runs, without running them again."""
+    library = Library.of(result["domain"])
+    scorer = Scorer(library)
+    sequences = []
+    for row in result["sequences"]:
+        sequences.append(scorer.sequence(row["variant"], result["variants"][row["variant"]], row["sequence"].split("-"),
+                                         row["measured"]))
+        log(sequence_line(sequences[-1]))
+    handovers = []
+    for row in result["pairs"]:
+        up, down = row["pair"].split("-")
+        handovers.append(scorer.handover(row["variant"], result["variants"][row["variant"]], up, down,
+                                         *handed_over[f"{row['variant']}/{row['pair']}"]))
+        log(handover_line(handovers[-1]))
+    return {**result, "sequences": sequences, "pairs": handovers,
+            "summary": {name: summary(sequences, name) for name in ESTIMATORS}, "handed_over": handed_over}
+
+
+class Scorer:
+    """Every estimator's predictions for a variant's sequences and hand-overs, against what was measured."""
+
+    def __init__(self, library: Library):
+        self.library = library
+        self.oracles = {name: make_oracle(library, estimator=name) for name in ESTIMATORS}
+        self._pairs: dict[tuple[str, str], PairPrediction] = {}  # a pair is in several sequences
+
+    def pair(self, up: OptionRecord, down: OptionRecord) -> PairPrediction:
+        """The pair's prediction with every estimator's estimate."""
+        key = (up.name, down.name)
+        if key not in self._pairs:
+            self._pairs[key] = self.oracles["competence"].pair(up, down)
+        return self._pairs[key]
+
+    def records(self, options: Sequence[str], mapping: dict) -> list[OptionRecord]:
+        return [self.library.record(option, mapping.get(option)) for option in options]
+
+    def sequence(self, method: str, mapping: dict, options: Sequence[str], measured: dict) -> dict:
+        records = self.records(options, mapping)
+        pairs = [self.pair(up, down) for up, down in zip(records, records[1:])]
+        return {"variant": method, "sequence": sequence_label(options), "length": len(options), "measured": measured,
+                "predictions": {name: predicted_sequence(oracle, records, pairs, measured)
+                                for name, oracle in self.oracles.items()}}
+
+    def handover(self, method: str, mapping: dict, upstream: str, downstream: str, features: np.ndarray,
+                 success: np.ndarray) -> dict:
+        """Where the real ``upstream`` handed over (the downstream's start ``features``) and whether ``downstream``
+        then succeeded, against each estimator's pair prediction and, per start, its predicted success."""
+        up, down = self.records([upstream, downstream], mapping)
+        pair = self.pair(up, down)
+        embedded = self.library.domain.oracle_embedding(down.origin.layout.view(features))
+        p_up = up.own_success()
+        estimators = {}
+        for name, oracle in self.oracles.items():
+            estimators[name] = {"pair_predicted": pair.estimates[name].predicted_success / p_up if p_up else 0.0}
+            if name in PER_START_ESTIMATORS:
+                estimators[name].update(start_scores(oracle.success_model(down).predict(embedded), success))
+        return {"variant": method, "pair": f"{upstream}-{downstream}", "starts": len(success),
+                "covered": float(np.mean(self.oracles["competence"].competence(down).covers(embedded))),
+                "measured": rate_with_interval(success), "estimators": estimators}
+
+
+def sequence_line(row: dict) -> str:
+    measured = row["measured"]
+    return (f"{row['variant']:<12} {row['sequence']:<30} measured {measured['rate']:6.1%} "
+            f"[{measured['low']:.1%}, {measured['high']:.1%}]  predicted " + ", ".join(
+                f"{name} {p['predicted']:.1%}" + (f" [{p['interval'][0]:.1%}, {p['interval'][1]:.1%}]" if p["interval"] else "")
+                for name, p in row["predictions"].items()))
+
+
+def handover_line(row: dict) -> str:
+    upstream, downstream = row["pair"].split("-")
+    return (f"{row['variant']:<12} {downstream} from {upstream}'s real ends: measured {row['measured']['rate']:.1%}; " + "; ".join(
+        f"{name} AUROC {scores['auroc']:.2f}, Brier {scores['brier']:.3f}, predicted {scores['predicted']:.1%}"
+        for name, scores in row["estimators"].items() if name in PER_START_ESTIMATORS))
 
 
 def summary(sequences: Sequence[dict], estimator: str, bound: float = 0.05) -> dict:

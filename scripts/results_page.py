@@ -28,6 +28,7 @@ from retread.defaults import DEFAULT_DOMAIN
 from retread.domains import domain_names
 from retread.domains.training import default_run_dir
 from retread.experiments.evaluation.ledger import Ledger
+from retread.experiments.calibration import CEILING_FOLDS
 from retread.errors import RetreadError
 from retread.experiments.evaluation.protocol import load_report, method_variants, sequence_label
 from retread.planning.htn import task_domain, task_names
@@ -587,10 +588,13 @@ def calibration_tables(found: dict, seeds: str, path: str) -> list[str]:
                     for row in found["sequences"]]
     handovers = [[row["variant"], row["pair"], ci(row["measured"]), pct(row["covered"]),
                   *(f"{row['estimators'][name]['auroc']:.2f} / {row['estimators'][name]['brier']:.3f}"
-                    for name in ("competence", "value"))] for row in found["pairs"]]
+                    for name in ("competence", "value")),
+                  f"{row['practised_ceiling']:.2f}" if "practised_ceiling" in row else "-"] for row in found["pairs"]]
     return [f"### Calibration of the a-priori prediction, {seeds} (`{path}`)", "",
             f"Every sequence of the protocol run {found['episodes']} times per variant on seeds from {found['seed']} on, "
-            f"which the oracle's sets never used, against each estimator's prediction (`{found['command']}`). The "
+            f"which the oracle's sets never used, against each estimator's prediction (`{found['command']}`"
+            + (f"; predicted again by the current zoo: `{found['rescore_command']}`" if "rescore_command" in found else "")
+            + "). The "
             f"interval for {found['episodes']} runs is where such a measurement should land: the rate's bootstrap "
             "interval widened by the runs' binomial noise.", "",
             *table(["estimator", f"within {pct(summary['competence']['bound'])}", "mean error", "largest error",
@@ -598,9 +602,11 @@ def calibration_tables(found: dict, seeds: str, path: str) -> list[str]:
             *table(["variant", "sequence", "measured", "competence (interval for the runs)", "value (interval for the runs)"],
                    per_sequence),
             "Each downstream option where the real upstream handed over: per-start AUROC / Brier of its predicted success, "
-            "and the share of those starts among its recorded ones:", "",
-            *table(["variant", "pair", "downstream measured", "covered", "competence AUROC / Brier", "value AUROC / Brier"],
-                   handovers)]
+            "the share of those starts among its recorded ones, and the AUROC a logistic regression fit on those "
+            f"hand-overs reaches ({CEILING_FOLDS}-fold cross-validated: the practised ceiling; far above the a-priori "
+            "models' AUROC, their competence data misses where the chain goes, not the embedding):", "",
+            *table(["variant", "pair", "downstream measured", "covered", "competence AUROC / Brier", "value AUROC / Brier",
+                    "practised ceiling AUROC"], handovers)]
 
 
 def speed_section(domain: str) -> list[str]:

@@ -15,7 +15,8 @@ runs:
 - **pairs**: per downstream option, where the real upstream (run from its own origin) handed over, whether it then
   succeeded, against each estimator's pair prediction P(downstream succeeds | the upstream's recorded ends); for the
   per-start estimators also their prediction at each handed-over start: per-start AUROC, Brier score, mean predicted,
-  and the share of those starts among the option's recorded ones (:meth:`~retread.composability.oracle.RecordedStarts.covers`).
+  and the share of those starts among the option's recorded ones (:meth:`~retread.composability.oracle.RecordedStarts.covers`);
+  and the AUROC a model fit on those starts reaches (:func:`practised_ceiling`: is it the data or the embedding?).
   ``handed_over`` keeps those starts' features and outcomes (``"<variant>/<pair>"``: (features, success)), so a
   changed embedding or competence data can be scored on the same held-out episodes without running them again
   (:func:`rescore`).
@@ -26,7 +27,11 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
+from sklearn.linear_model import LogisticRegression
 from sklearn.metrics import roc_auc_score
+from sklearn.model_selection import cross_val_predict
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import StandardScaler
 
 from retread.adaptation.library import Library
 from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS, Oracle, PairPrediction
@@ -48,6 +53,22 @@ def start_scores(predicted: np.ndarray, success: np.ndarray) -> dict:
     success = np.asarray(success, dtype=bool)
     auroc = float(roc_auc_score(success, predicted)) if 0 < success.mean() < 1 else float("nan")
     return {"auroc": auroc, "brier": float(np.mean((predicted - success) ** 2)), "predicted": float(np.mean(predicted))}
+
+
+CEILING_FOLDS = 5
+
+
+def practised_ceiling(embedded: np.ndarray, success: np.ndarray) -> float:
+    """AUROC of a logistic regression fit on the hand-overs themselves, cross-validated (:data:`CEILING_FOLDS`
+    folds): how well the embedding can rank the downstream's success where the chain really goes, given data
+    from there. Far above the a-priori models' AUROC, the competence data misses those starts, not the
+    embedding; near it, the embedding does. nan when either outcome has fewer starts than folds."""
+    success = np.asarray(success, dtype=bool)
+    if min(success.sum(), (~success).sum()) < CEILING_FOLDS:
+        return float("nan")
+    model = make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000))
+    return float(roc_auc_score(success, cross_val_predict(model, embedded, success, cv=CEILING_FOLDS,
+                                                          method="predict_proba")[:, 1]))
 
 
 def predicted_sequence(oracle: Oracle, records: Sequence[OptionRecord], pairs: Sequence[PairPrediction],
@@ -158,7 +179,8 @@ class Scorer:
                 estimators[name].update(start_scores(oracle.success_model(down).predict(embedded), success))
         return {"variant": method, "pair": f"{upstream}-{downstream}", "starts": len(success),
                 "covered": float(np.mean(self.oracles["competence"].competence(down).covers(embedded))),
-                "measured": rate_with_interval(success), "estimators": estimators}
+                "measured": rate_with_interval(success), "estimators": estimators,
+                "practised_ceiling": practised_ceiling(embedded, success)}
 
 
 def sequence_line(row: dict) -> str:
@@ -173,7 +195,8 @@ def handover_line(row: dict) -> str:
     upstream, downstream = row["pair"].split("-")
     return (f"{row['variant']:<12} {downstream} from {upstream}'s real ends: measured {row['measured']['rate']:.1%}; " + "; ".join(
         f"{name} AUROC {scores['auroc']:.2f}, Brier {scores['brier']:.3f}, predicted {scores['predicted']:.1%}"
-        for name, scores in row["estimators"].items() if name in PER_START_ESTIMATORS))
+        for name, scores in row["estimators"].items() if name in PER_START_ESTIMATORS)
+        + f"; practised ceiling AUROC {row['practised_ceiling']:.2f}")
 
 
 def summary(sequences: Sequence[dict], estimator: str, bound: float = 0.05) -> dict:

@@ -77,3 +77,18 @@ def test_the_practised_ceiling_says_whether_the_embedding_can_rank_the_starts():
     assert practised_ceiling(embedded, embedded[:, 0] > 0) > 0.95
     assert abs(practised_ceiling(embedded, rng.random(200) < 0.5) - 0.5) < 0.12
     assert np.isnan(practised_ceiling(embedded, np.arange(200) < 3))
+
+
+def test_each_variant_is_scored_with_its_own_entries(calibration):
+    """A record is named by its option, so auto's repaired carry must not reuse the pair scored for the zoo's carry."""
+    from retread.adaptation.library import Library
+    from retread.planning.predict import make_oracle
+
+    library = Library.of("kinematic")
+    oracle = make_oracle(library)
+    assert calibration["variants"]["auto"], "the kinematic auto plan repairs nothing: nothing to tell apart"
+    for row in calibration["pairs"]:
+        mapping = calibration["variants"][row["variant"]]
+        up, down = (library.record(option, mapping.get(option)) for option in row["pair"].split("-"))
+        expected = oracle.pair(up, down).estimates["coverage"].predicted_success / up.own_success()
+        assert row["estimators"]["coverage"]["pair_predicted"] == pytest.approx(expected), row

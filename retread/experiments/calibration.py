@@ -145,17 +145,23 @@ class Scorer:
     def __init__(self, library: Library):
         self.library = library
         self.oracles = {name: make_oracle(library, estimator=name) for name in ESTIMATORS}
-        self._pairs: dict[tuple[str, str], PairPrediction] = {}  # a pair is in several sequences
+        # a pair is in several sequences; records by (option, variant), as a record's name is its option's
+        self._records: dict[tuple[str, str | None], OptionRecord] = {}
+        self._pairs: dict[tuple[int, int], PairPrediction] = {}
 
     def pair(self, up: OptionRecord, down: OptionRecord) -> PairPrediction:
         """The pair's prediction with every estimator's estimate."""
-        key = (up.name, down.name)
+        key = (id(up), id(down))
         if key not in self._pairs:
             self._pairs[key] = self.oracles["competence"].pair(up, down)
         return self._pairs[key]
 
     def records(self, options: Sequence[str], mapping: dict) -> list[OptionRecord]:
-        return [self.library.record(option, mapping.get(option)) for option in options]
+        for option in options:
+            key = (option, mapping.get(option))
+            if key not in self._records:
+                self._records[key] = self.library.record(*key)
+        return [self._records[option, mapping.get(option)] for option in options]
 
     def sequence(self, method: str, mapping: dict, options: Sequence[str], measured: dict) -> dict:
         records = self.records(options, mapping)

@@ -15,6 +15,12 @@ was handed over, with their outcomes, to ``calibration-<domain>-starts.npz`` bes
 predicts those runs again with the current zoo and oracle (after new probes or a changed embedding) without running
 them: the measured rates and starts are kept, the predictions and scores redone, and the command that rescored them
 recorded beside the one that ran them.
+
+    .venv/bin/python benchmarks/calibration.py --rescore docs/figures/calibration-kinova3.json --practised \
+        --json docs/figures/calibration-kinova3-practised.json
+
+does so with the practised episodes too (``retread probe OPTION --practised-from UPSTREAM``): no longer a priori, and
+labelled ``"mode": "practised"``.
 """
 
 from __future__ import annotations
@@ -44,6 +50,9 @@ def main() -> None:
                                                                    "(with --rescore: the file rescored)")
     parser.add_argument("--rescore", type=Path, default=None, metavar="JSON",
                         help="predict the runs of an earlier calibration again instead of running new ones")
+    parser.add_argument("--practised", action="store_true",
+                        help="predict with the practised episodes too (`retread probe OPTION --practised-from UPSTREAM`): "
+                             "labelled practised, not a priori")
     args = parser.parse_args()
 
     command = shlex.join(["python", "benchmarks/calibration.py", *sys.argv[1:]])
@@ -52,12 +61,13 @@ def main() -> None:
         with np.load(starts_path(args.rescore)) as saved:
             handed_over = {key: (saved[f"{key}/features"], saved[f"{key}/success"])
                            for key in {name.rsplit("/", 1)[0] for name in saved.files}}
-        result = rescore(result, handed_over)
+        result = rescore(result, handed_over, practised=args.practised)
         result["rescore_command"] = command
         args.json = args.json or args.rescore
     else:
         start = time.perf_counter()
-        result = calibrate(args.task, args.domain, args.variants.split(","), args.episodes, args.seed)
+        result = calibrate(args.task, args.domain, args.variants.split(","), args.episodes, args.seed,
+                           practised=args.practised)
         result["seconds"] = time.perf_counter() - start
         result["command"] = command
     for estimator, s in result["summary"].items():

@@ -131,19 +131,21 @@ def predict_cmd(
                                                      "multiplies value's model under value, else competence's"),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="overlap at or above which a pair is called composable"),
     seed: int = typer.Option(0),
+    practised: bool = typer.Option(False, help="also read the episodes options ran from an upstream's real ends "
+                                               "(`retread probe OPTION --practised-from UPSTREAM`): no longer a priori"),
     as_json: bool = typer.Option(False, "--json", help="print the prediction as JSON"),
 ):
     """Plan TASK and predict each pair and the whole sequence, without running anything."""
     from retread.planning.predict import predict
 
-    prediction = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed)
+    prediction = predict(task, domain, estimator=estimator, threshold=threshold, seed=seed, practised=practised)
     if as_json:
         print(json.dumps(prediction.to_dict(), indent=2))
         return
     console.print("plan: " + " → ".join(str(s) for s in prediction.plan))
     console.print(_prediction_table(prediction))
     seq = prediction.sequence
-    console.print(f"predicted sequence success ({prediction.pairs[0].used}): {_pct(seq.success)} [{_pct(seq.low)}, {_pct(seq.high)}] (95% bootstrap)")
+    console.print(f"predicted sequence success ({prediction.pairs[0].used}, {prediction.mode}): {_pct(seq.success)} [{_pct(seq.low)}, {_pct(seq.high)}] (95% bootstrap)")
 
 
 @app.command("run", cls=RegistryHelp)
@@ -327,13 +329,23 @@ def probe_cmd(
     variant: Optional[str] = typer.Option(None, help="an adapted zoo entry of OPTION to re-probe instead, by its name or its id"),
     result_set: bool = typer.Option(False, help="re-record a result method's result set too, stopped at OPTION's TERM "
                                                 "as a plan runs it"),
+    practised_from: Optional[str] = typer.Option(None, help="roll OPTION out from where the zoo's PRACTISED_FROM "
+                                                            "really ends instead: practised episodes, which only "
+                                                            "`retread predict --practised` reads"),
 ):
     """Re-roll a zoo option's probe episodes from the domain's probe sampler (for the competence model; no training)."""
     from retread.domains import get_domain
-    from retread.domains.training import reprobe
+    from retread.domains.training import practise, reprobe
     from retread.stats import rate_with_interval
 
     dom = get_domain(domain)
+    if practised_from is not None:
+        if variant is not None or result_set:
+            raise RetreadError("--practised-from practises the zoo's own options: drop --variant and --result-set")
+        entry, runs = practise(dom, dom.spec(option).name, dom.spec(practised_from).name, episodes, seed=seed)
+        console.print(f"{option}: {len(runs)} episodes practised from {practised_from}'s recorded ends in "
+                      f"{entry.path / 'episodes.npz'}; success {_interval(rate_with_interval(runs.extras['success']))}")
+        return
     entry, probes = reprobe(dom, dom.spec(option).name, episodes, variant=variant, seed=seed,  # spec(): did-you-mean
                             result_set=result_set)
     console.print(f"{variant or option}: {len(probes)} new probe episodes in {entry.path / 'episodes.npz'}; "

@@ -563,17 +563,16 @@ def plans_section(library: Library) -> list[str]:
 
 
 def calibration_section(domain: str) -> list[str]:
-    """The calibration on held-out seeds (``calibration-<domain>-heldout-<seed>.json``, newest seed first), then the
-    one on development seeds (``calibration-<domain>.json``)."""
-    seeds = {path: re.fullmatch(rf"calibration-{re.escape(domain)}-heldout-(\d+)", path.stem)
-             for path in FIGURES.glob(f"calibration-{domain}-heldout-*.json")}
-    heldout = sorted((path for path, match in seeds.items() if match), key=lambda path: -int(seeds[path][1]))
+    """The calibrations on held-out seeds (``calibration-<domain>-heldout-<seed>[-practised].json``, highest seed
+    first, the a-priori one before the practised one), then those on development seeds (``calibration-<domain>[-practised].json``)."""
+    names = {path: re.fullmatch(rf"calibration-{re.escape(domain)}(?:-heldout-(\d+))?(-practised)?", path.stem)
+             for path in FIGURES.glob(f"calibration-{domain}*.json")}
+    found = sorted(((path, match) for path, match in names.items() if match),
+                   key=lambda item: (item[1][1] is None, -int(item[1][1] or 0), item[1][2] is not None))
     lines = []
-    for path, seeds in [*((p, "held-out seeds, chosen once after the last repair") for p in heldout),
-                        (FIGURES / f"calibration-{domain}.json", "development seeds")]:
-        found = read_json(path)
-        if found is not None:
-            lines += calibration_tables(found, seeds, rel(path))
+    for path, match in found:
+        seeds = "held-out seeds, chosen once after the last repair" if match[1] else "development seeds"
+        lines += calibration_tables(read_json(path), seeds, rel(path))
     return lines
 
 
@@ -590,7 +589,11 @@ def calibration_tables(found: dict, seeds: str, path: str) -> list[str]:
                   *(f"{row['estimators'][name]['auroc']:.2f} / {row['estimators'][name]['brier']:.3f}"
                     for name in ("competence", "value")),
                   f"{row['practised_ceiling']:.2f}" if "practised_ceiling" in row else "-"] for row in found["pairs"]]
-    return [f"### Calibration of the a-priori prediction, {seeds} (`{path}`)", "",
+    mode = found.get("mode", "a priori")
+    practised = ("Practised: the competence data also holds the episodes each option ran from its upstream's "
+                 "recorded ends (`retread probe OPTION --practised-from UPSTREAM`), so these predictions have seen "
+                 "the pairs run and are not a priori. " if mode == "practised" else "")
+    return [f"### Calibration of the {mode} prediction, {seeds} (`{path}`)", "", practised +
             f"Every sequence of the protocol run {found['episodes']} times per variant on seeds from {found['seed']} on, "
             f"which the oracle's sets never used, against each estimator's prediction (`{found['command']}`"
             + (f"; predicted again by the current zoo: `{found['rescore_command']}`" if "rescore_command" in found else "")

@@ -68,6 +68,8 @@ def test_rescoring_with_the_same_zoo_predicts_the_same(calibration):
     assert again["sequences"] == calibration["sequences"]
     assert again["summary"] == calibration["summary"]
     assert json.dumps(again["pairs"]) == json.dumps(calibration["pairs"])  # as text: an AUROC may be nan
+    assert calibration["mode"] == again["mode"] == "a priori"
+    assert rescore(calibration, calibration["handed_over"], log=lambda line: None, practised=True)["mode"] == "practised"
 
 
 def test_the_practised_ceiling_says_whether_the_embedding_can_rank_the_starts():

@@ -56,7 +56,7 @@ def test_predict_value_estimator_is_a_column_and_gives_the_sequence(capsys):
     assert all(p["estimator"] == "value" and list(p["estimates"]) == list(ESTIMATORS) for p in pairs)
     assert main(["predict", "pick_place", "--domain", "kinematic", "--estimator", "value"]) == 0
     table = capsys.readouterr().out
-    assert "value" in table and "predicted sequence success (value)" in table
+    assert "value" in table and "predicted sequence success (value, a priori)" in table
 
 
 @needs_zoo

@@ -206,6 +206,35 @@ def test_reprobe_replaces_only_the_probe_episodes(tmp_path):
         reprobe(domain, "carry", 12, zoo=tmp_path)
 
 
+def test_practised_episodes_start_where_the_upstream_ends_replace_earlier_ones_and_stay_out_of_a_priori_predictions(tmp_path):
+    from retread.adaptation.library import Library
+    from retread.domains.training import practise
+    from retread.planning.predict import predict
+
+    domain = get_domain("kinematic")
+    for option in ("grasp", "lift"):
+        shutil.copytree(domain.zoo_dir / option, tmp_path / option)
+    old = read_entry(tmp_path / "lift").sample_set("episodes")
+
+    practise(domain, "lift", "grasp", 6, seed=1, zoo=tmp_path)
+    entry, runs = practise(domain, "lift", "grasp", 8, zoo=tmp_path)  # replaces the 6
+
+    new = read_entry(tmp_path / "lift").sample_set("episodes")  # verifies the new hash
+    practised = new.extras["source"] == SOURCE_CODES["practised"]
+    assert practised.sum() == 8 and len(new) == len(old) + 8
+    assert np.array_equal(new.features[~practised], old.features)
+    ends = read_entry(tmp_path / "grasp").sample_set("result")
+    assert {tuple(f) for f in runs.features} <= {tuple(f) for f in ends.features}  # started at grasp's recorded ends
+    assert entry.manifest["practised"]["command"] == (
+        f"retread probe lift --domain kinematic --practised-from grasp --episodes 8 --seed {entry.manifest['seed']}")
+    assert entry.manifest["practised"]["upstream_result.npz"] == read_entry(tmp_path / "grasp").manifest["files"]["result.npz"]
+
+    assert len(Library.of(domain, tmp_path).record("lift").episodes) == len(old)  # a priori: as before
+    assert len(Library.of(domain, tmp_path, practised=True).record("lift").episodes) == len(new)
+    assert predict("pick_place", "kinematic").mode == "a priori"
+    assert predict("pick_place", "kinematic", practised=True).mode == "practised"
+
+
 def test_a_broad_start_fraction_trains_that_share_from_the_probe_stager_and_judges_from_the_origin_alone():
     from retread.domains.training import independent_job
 

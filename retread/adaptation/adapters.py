@@ -333,7 +333,7 @@ class Adapter(ABC):
     warm_starts = False  # True: continues the retrained option's own policy instead of starting from scratch
     plans_ahead = False  # True: trained against the options after the downstream too (``then``)
     # True (a downstream method): trained from where the plan's whole context and the upstream really leave it, reused
-    # only from an entry made in that whole context (and run on every pair)
+    # only from an entry made in that whole context
     in_context = False
     # True: run on every pair of a plan, composable or not, left to right, each chained from the one before
     every_pair = False
@@ -410,12 +410,10 @@ class Adapter(ABC):
         retrained = self.retrained(upstream, downstream)
         variant = self.variant(upstream, downstream, upstream_variant, context, *against)
         cached = self.reusable(library, upstream, downstream, upstream_variant, budget, context, *against)
-        if cached is None and budget < minimum_budget(domain, retrained):  # what is in the zoo is reused whatever it cost
-            config = option_config(domain, retrained)
-            raise RetreadError(
-                f"a budget of {budget} steps cannot converge: training first collects {config.algo_kwargs.get('learning_starts', 100)} "
-                f"random steps and evaluates every {config.eval_every}; use --budget {minimum_budget(domain, retrained)} or more"
-            )
+        least = minimum_budget(domain, retrained)
+        if cached is None and budget < least:  # what is in the zoo is reused whatever it cost
+            raise RetreadError(f"a budget of {budget} steps cannot converge: training first collects its random steps "
+                               f"and then evaluates; use --budget {least} or more")
         if cached is not None:
             m = cached.manifest
             # measured success is the manifest's; the prediction is today's oracle's (the one recorded may predate it)

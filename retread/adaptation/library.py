@@ -14,21 +14,33 @@ from retread.domains.base import Domain, OptionEnv
 from retread.errors import RetreadError
 from retread.skills.checkpoint import check_spaces
 from retread.skills.option import Option, SB3Policy
+from retread.skills.rollout import SOURCE_CODES
 from retread.skills.zoo import ZooEntry, entry_dir, list_entries, locate_entry, read_entry, resolve_variant
 
 
 @dataclass
 class Library:
-    """A domain's zoo: ``root`` defaults to the shipped ``retread/zoo/<domain>``."""
+    """A domain's zoo: ``root`` defaults to the shipped ``retread/zoo/<domain>``.
+
+    ``practised``: records keep the episodes an option ran from an upstream's real ends
+    (:func:`~retread.domains.training.practise`), so predictions from them have seen those pairs run; by default
+    they are left out and every prediction is a priori.
+    """
 
     domain: Domain
     zoo: Path | None = None
+    practised: bool = False
     # entries already verified, with the stat of their files then: hashing ~5 MB per lookup adds up
     _verified: dict[Path, tuple[tuple, ZooEntry]] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
-    def of(cls, domain: str | Domain, zoo: Path | None = None) -> "Library":
-        return cls(get_domain(domain) if isinstance(domain, str) else domain, zoo)
+    def of(cls, domain: str | Domain, zoo: Path | None = None, *, practised: bool = False) -> "Library":
+        return cls(get_domain(domain) if isinstance(domain, str) else domain, zoo, practised)
+
+    @property
+    def mode(self) -> str:
+        """How its predictions are labelled in every output."""
+        return "practised" if self.practised else "a priori"
 
     @property
     def root(self) -> Path:
@@ -62,13 +74,10 @@ class Library:
 
     def record(self, option: str, variant: str | None = None) -> OptionRecord:
         entry = self.entry(option, variant)
-        return OptionRecord(
-            option,
-            self.domain.spec(option),
-            entry.sample_set("origin"),
-            entry.sample_set("result"),
-            entry.sample_set("episodes"),
-        )
+        episodes = entry.sample_set("episodes")
+        if not self.practised:
+            episodes = episodes.subset(episodes.extras["source"] != SOURCE_CODES["practised"])
+        return OptionRecord(option, self.domain.spec(option), entry.sample_set("origin"), entry.sample_set("result"), episodes)
 
     def option(self, option: str, variant: str | None = None) -> Option:
         entry = self.entry(option, variant)

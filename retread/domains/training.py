@@ -12,9 +12,10 @@ from retread.errors import RetreadError, validated
 from retread.skills.config import TrainConfig, resolve
 from retread.skills.io import exclusive_dir
 from retread.skills.option import SB3Policy
-from retread.skills.rollout import SOURCE_CODES, episodes_set, merge_sets
+from retread.skills.rollout import SOURCE_CODES, episodes_set, merge_sets, rollout
 from retread.skills.samples import SampleSet
-from retread.skills.training import TrainingJob, TrainResult, probe_set, result_episodes, result_set_of, train
+from retread.skills.training import (PROBE_SEED_OFFSET, TrainingJob, TrainResult, probe_set, result_episodes, result_set_of,
+                                     train)
 from retread.skills.zoo import ZooEntry, library_versions, locate_entry, named_dir, publish, read_entry, resolve_variant
 from retread.stats import rate_with_interval
 
@@ -116,6 +117,46 @@ def train_independent(
             force=force,
         )
     return result, entry
+
+
+PRACTISED_SEED_OFFSET = PROBE_SEED_OFFSET + 5_000  # apart from the probes' episode seeds
+
+
+@validated(unchecked=("domain",))
+def practise(domain: Domain, option: str, upstream: str, episodes: int | None = None, *, seed: int | None = None,
+             zoo: Path | None = None) -> tuple[ZooEntry, SampleSet]:
+    """Roll the zoo's ``option`` out from where the zoo's ``upstream`` really ends (the successful states of its
+    result set): *practised* episodes, kept in the option's episode set beside its own ones, which replace any
+    earlier practised episodes and which only a practised prediction reads (``Library(practised=True)``): a
+    prediction from them has seen the pair run, so it is no longer a priori. Returns the entry and the episodes.
+    """
+    zoo = zoo or domain.zoo_dir
+    path = locate_entry(zoo, option, None, domain.name)
+    entry, source = read_entry(path), read_entry(locate_entry(zoo, upstream, None, domain.name))
+    ends = source.sample_set("result")
+    ok = ends.extras["success"].astype(bool)
+    if ends.states is None or not ok.any():
+        raise RetreadError(f"the zoo's {upstream} has no successful end states to practise {option} from; "
+                           f"re-record its result set with `{source.regenerate}`")
+    seed = entry.manifest["seed"] if seed is None else seed
+    episodes = option_config(domain, option).probe_episodes if episodes is None else episodes
+    with exclusive_dir(path, "practised"):
+        observation_space, action_space = domain.spaces()
+        policy = SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
+        env = domain.make_env(option, start=StatePool(ends.states[ok]))
+        try:
+            runs = rollout(env, policy, episodes, seed=seed + PRACTISED_SEED_OFFSET)
+        finally:
+            env.close()
+        practised = episodes_set(runs, source="practised", option=option, domain=domain.name, layout=domain.layout, seed=seed)
+        old = entry.sample_set("episodes")
+        kept = old.subset(old.extras["source"] != SOURCE_CODES["practised"])
+        command = f"retread probe {option} --domain {domain.name} --practised-from {upstream} --episodes {episodes} --seed {seed}"
+        entry.replace_set("episodes", merge_sets([kept, practised]), practised={
+            "command": command, "upstream": upstream, "upstream_result.npz": source.manifest["files"]["result.npz"],
+            "episodes": episodes, "seed": seed, "success": rate_with_interval(practised.extras["success"]),
+            "versions": library_versions()})
+    return entry, practised
 
 
 @validated(unchecked=("domain",))

@@ -90,9 +90,10 @@ def predicted_sequence(oracle: Oracle, records: Sequence[OptionRecord], pairs: S
 
 
 def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUTO), episodes: int = 200,
-              seed: int = HELD_OUT_SEED, log: Callable[[str], None] = print) -> dict:
-    """Sequence and per-pair calibration of every estimator on ``task``'s plan on ``domain`` (see the module doc)."""
-    library = Library.of(domain)
+              seed: int = HELD_OUT_SEED, log: Callable[[str], None] = print, practised: bool = False) -> dict:
+    """Sequence and per-pair calibration of every estimator on ``task``'s plan on ``domain`` (see the module doc);
+    ``practised``: of the predictions that also read practised episodes (``Library(practised=True)``)."""
+    library = Library.of(domain, practised=practised)
     plan = [step.option for step in htn.plan(task, initial_facts(task))]
     scorer = Scorer(library)
     sequences, handovers, starts, variants = [], [], {}, {}
@@ -114,15 +115,16 @@ def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUT
                 handovers.append(scorer.handover(method, mapping, plan[i], plan[i + 1], *starts[key]))
                 log(handover_line(handovers[-1]))
     return {"domain": library.domain.name, "task": task, "plan": plan, "variants": variants, "episodes": episodes, "seed": seed,
-            "sequences": sequences, "pairs": handovers, "summary": {name: summary(sequences, name) for name in ESTIMATORS},
+            "mode": library.mode, "sequences": sequences, "pairs": handovers, "summary": {name: summary(sequences, name) for name in ESTIMATORS},
             "handed_over": starts}
 
 
-def rescore(result: dict, handed_over: dict, log: Callable[[str], None] = print) -> dict:
+def rescore(result: dict, handed_over: dict, log: Callable[[str], None] = print, practised: bool = False) -> dict:
     """``result`` of :func:`calibrate` (with the ``handed_over`` starts it kept) predicted again by the current zoo
-    and oracle: the measured rates and starts are kept, every prediction and score is redone. For a changed
-    embedding or competence data, on the same held-out runs, without running them again."""
-    library = Library.of(result["domain"])
+    and oracle (``practised``: as in :func:`calibrate`): the measured rates and starts are kept, every prediction
+    and score is redone. For a changed embedding or competence data, on the same held-out runs, without running
+    them again."""
+    library = Library.of(result["domain"], practised=practised)
     scorer = Scorer(library)
     sequences = []
     for row in result["sequences"]:
@@ -135,7 +137,7 @@ def rescore(result: dict, handed_over: dict, log: Callable[[str], None] = print)
         handovers.append(scorer.handover(row["variant"], result["variants"][row["variant"]], up, down,
                                          *handed_over[f"{row['variant']}/{row['pair']}"]))
         log(handover_line(handovers[-1]))
-    return {**result, "sequences": sequences, "pairs": handovers,
+    return {**result, "mode": library.mode, "sequences": sequences, "pairs": handovers,
             "summary": {name: summary(sequences, name) for name in ESTIMATORS}, "handed_over": handed_over}
 
 

@@ -23,6 +23,7 @@ class TaskPrediction:
     plan: list[htn.PlanStep]
     sequence: SequencePrediction
     variants: dict[str, str | None]
+    mode: str  # Library.mode: "a priori", or "practised" when the records kept episodes from upstreams' real ends
 
     @property
     def pairs(self) -> list[PairPrediction]:
@@ -34,6 +35,7 @@ class TaskPrediction:
             "domain": self.domain,
             "plan": [str(s) for s in self.plan],
             "variants": self.variants,
+            "mode": self.mode,
             **self.sequence.to_dict(),
         }
 
@@ -57,17 +59,20 @@ def predict(
     threshold: float = DEFAULT_THRESHOLD,
     seed: int = 0,
     variants: dict[str, str | None] | None = None,
+    practised: bool = False,
 ) -> TaskPrediction:
     """Plan ``task`` and predict every pair and the whole sequence, without executing anything.
 
     ``variants`` maps an option name to an adapted zoo entry to use instead of
-    the independent one. ``domain`` defaults to the task's own (``open_door``: ``kinova3-door``).
+    the independent one. ``domain`` defaults to the task's own (``open_door``: ``kinova3-door``). ``practised``: the
+    competence data keeps the episodes each option ran from an upstream's real ends (``retread probe OPTION
+    --practised-from UPSTREAM``), so the prediction is labelled ``practised``, no longer a priori.
     """
     if variants is not None and not isinstance(variants, dict):
         raise RetreadError(f"variants must map option names to adapted zoo entries, got {variants!r}")
     plan = htn.plan(task, initial_facts(task))
-    library = Library.of(htn.task_domain(task, domain))
+    library = Library.of(htn.task_domain(task, domain), practised=practised)
     oracle = make_oracle(library, estimator=estimator, threshold=threshold, seed=seed)  # bad input fails first
     variants = {step.option: (variants or {}).get(step.option) for step in plan}
     records = [library.record(step.option, variants[step.option]) for step in plan]
-    return TaskPrediction(task, library.domain.name, plan, oracle.sequence(records), variants)
+    return TaskPrediction(task, library.domain.name, plan, oracle.sequence(records), variants, library.mode)

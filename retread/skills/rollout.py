@@ -53,7 +53,7 @@ def success_rate(episodes: list[Episode]) -> float:
     return float(np.mean([e.success for e in episodes])) if episodes else 0.0
 
 
-SOURCE_CODES = {"train": 0, "eval": 1, "probe": 2, "result": 3}
+SOURCE_CODES = {"train": 0, "eval": 1, "probe": 2, "result": 3, "practised": 4}  # practised: run from an upstream's real ends
 
 
 def episodes_set(

@@ -74,10 +74,11 @@ class ZooEntry:
             if not file.exists():
                 raise RetreadError(f"zoo entry {self.path} is missing {name}; regenerate it with `{self.regenerate}`")
             if sha256_file(file) != digest:
-                remake = self.manifest["probes"]["command"] if name == "episodes.npz" and "probes" in self.manifest else self.regenerate
+                remake = " then ".join(f"`{self.manifest[part]['command']}`" for part in ("probes", "practised")
+                                       if name == "episodes.npz" and part in self.manifest) or f"`{self.regenerate}`"
                 raise RetreadError(
                     f"{file} does not match the SHA-256 in {self.path / 'manifest.json'} (corrupt or edited); "
-                    f"restore it with `git checkout -- {file}` or regenerate it with `{remake}`"
+                    f"restore it with `git checkout -- {file}` or regenerate it with {remake}"
                 )
 
     def replace_set(self, kind: str, samples: SampleSet, **manifest_updates) -> "ZooEntry":

@@ -366,7 +366,8 @@ MEASURED_BEFORE = {
                "Every place here trained before place's training constraint (hold the cup until it is on the table; "
                "`place-chain-finetune-4d2a59` and those after it) lets go ~10 cm up and drops the cup, the zoo's own "
                "place too; that is within place's definition, so what they measured stands. "
-               "Measurements made before 2026-12-24 (among them the calibration below) ended a lift or carry the moment a pad's contact with the cup "
+               "Measurements made before 2026-12-24 (among them the calibration on development seeds, `calibration-kinova3.json`; "
+               "the held-out ones were measured after) ended a lift or carry the moment a pad's contact with the cup "
                "flickered off for a step (lift and carry now keep hold while the fingers stand closed on it), and a "
                "reach or grasp the moment a finger leaned the cup past 15 degrees (they now go on while it stands, "
                "within 30 degrees).",

@@ -16,11 +16,10 @@ predicts those runs again with the current zoo and oracle (after new probes or a
 them: the measured rates and starts are kept, the predictions and scores redone, and the command that rescored them
 recorded beside the one that ran them.
 
-    .venv/bin/python benchmarks/calibration.py --rescore docs/figures/calibration-kinova3.json --practised \
-        --json docs/figures/calibration-kinova3-practised.json
+    .venv/bin/python benchmarks/calibration.py --rescore docs/figures/calibration-kinova3.json --practised
 
-does so with the practised episodes too (``retread probe OPTION --practised-from UPSTREAM``): no longer a priori, and
-labelled ``"mode": "practised"``.
+does so with the practised episodes too (``retread probe OPTION --practised-from UPSTREAM``) into
+``calibration-kinova3-practised.json``: no longer a priori, labelled ``"mode": "practised"``, row by row too.
 """
 
 from __future__ import annotations
@@ -46,13 +45,14 @@ def main() -> None:
     parser.add_argument("--variants", default="independent,auto", help="comma-separated: independent, auto or an adapter")
     parser.add_argument("--episodes", type=int, default=200, help="chain runs per variant and start position")
     parser.add_argument("--seed", type=int, default=HELD_OUT_SEED)
-    parser.add_argument("--json", type=Path, default=None, help="default docs/figures/calibration-<domain>.json "
-                                                                   "(with --rescore: the file rescored)")
+    parser.add_argument("--json", type=Path, default=None, help="default docs/figures/calibration-<domain>[-practised].json "
+                                                                   "(with --rescore: the file rescored, or beside it "
+                                                                   "with -practised)")
     parser.add_argument("--rescore", type=Path, default=None, metavar="JSON",
                         help="predict the runs of an earlier calibration again instead of running new ones")
     parser.add_argument("--practised", action="store_true",
                         help="predict with the practised episodes too (`retread probe OPTION --practised-from UPSTREAM`): "
-                             "labelled practised, not a priori")
+                             "labelled practised, not a priori (a practised file is rescored practised)")
     args = parser.parse_args()
 
     command = shlex.join(["python", "benchmarks/calibration.py", *sys.argv[1:]])
@@ -61,9 +61,11 @@ def main() -> None:
         with np.load(starts_path(args.rescore)) as saved:
             handed_over = {key: (saved[f"{key}/features"], saved[f"{key}/success"])
                            for key in {name.rsplit("/", 1)[0] for name in saved.files}}
-        result = rescore(result, handed_over, practised=args.practised)
+        was_practised = result.get("mode") == "practised"
+        result = rescore(result, handed_over, practised=args.practised or was_practised)
         result["rescore_command"] = command
-        args.json = args.json or args.rescore
+        # an a-priori file is never overwritten by a practised rescore
+        args.json = args.json or (args.rescore if was_practised or not args.practised else practised_path(args.rescore))
     else:
         start = time.perf_counter()
         result = calibrate(args.task, args.domain, args.variants.split(","), args.episodes, args.seed,
@@ -74,10 +76,10 @@ def main() -> None:
         intervals = (f"; the predicted interval for {result['episodes']} runs contains the measured rate on "
                      f"{s['runs_interval_contains']}/{s['sequences']}, the rate's interval on {s['interval_contains']} "
                      f"(overlaps its interval on {s['intervals_overlap']})" if s["interval_contains"] is not None else "")
-        print(f"{estimator:<10} {s['within_bound']}/{s['sequences']} sequences within {s['bound']:.0%} "
+        print(f"{estimator:<10} ({result['mode']}) {s['within_bound']}/{s['sequences']} sequences within {s['bound']:.0%} "
               f"(largest error {s['max_error']:.1%}, mean {s['mean_error']:.1%}){intervals}")
     print(f"{result['seconds']:.0f} s to run the chains")
-    path = args.json or Path("docs/figures") / f"calibration-{result['domain']}.json"
+    path = args.json or Path("docs/figures") / f"calibration-{result['domain']}{PRACTISED_SUFFIX if args.practised else ''}.json"
     handed_over = result.pop("handed_over")
     write_bytes_atomic(path, (json.dumps(result, indent=2) + "\n").encode())
     starts = starts_path(path)
@@ -88,6 +90,13 @@ def main() -> None:
 
 def starts_path(path: Path) -> Path:
     return path.with_name(path.stem + "-starts.npz")
+
+
+PRACTISED_SUFFIX = "-practised"
+
+
+def practised_path(path: Path) -> Path:
+    return path.with_name(path.stem + PRACTISED_SUFFIX + path.suffix)
 
 
 if __name__ == "__main__":

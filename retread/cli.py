@@ -109,7 +109,7 @@ def _interval(d: dict) -> str:
 def _prediction_table(prediction) -> Table:
     from retread.composability.oracle import ESTIMATORS
 
-    table = Table(title=f"{prediction.task} on {prediction.domain}: pair predictions (no execution)")
+    table = Table(title=f"{prediction.task} on {prediction.domain}: pair predictions, {prediction.mode} (no execution)")
     table.add_column("pair")
     for name in ESTIMATORS:
         table.add_column(f"{name}\noverlap → P(pair)", justify="right")
@@ -131,8 +131,8 @@ def predict_cmd(
                                                      "multiplies value's model under value, else competence's"),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="overlap at or above which a pair is called composable"),
     seed: int = typer.Option(0),
-    practised: bool = typer.Option(False, help="also read the episodes options ran from an upstream's real ends "
-                                               "(`retread probe OPTION --practised-from UPSTREAM`): no longer a priori"),
+    practised: bool = typer.Option(False, help="also read the episodes an option ran from the recorded ends of the one "
+                                               "before it (`retread probe OPTION --practised-from UPSTREAM`): no longer a priori"),
     as_json: bool = typer.Option(False, "--json", help="print the prediction as JSON"),
 ):
     """Plan TASK and predict each pair and the whole sequence, without running anything."""
@@ -329,11 +329,12 @@ def probe_cmd(
     variant: Optional[str] = typer.Option(None, help="an adapted zoo entry of OPTION to re-probe instead, by its name or its id"),
     result_set: bool = typer.Option(False, help="re-record a result method's result set too, stopped at OPTION's TERM "
                                                 "as a plan runs it"),
-    practised_from: Optional[str] = typer.Option(None, help="roll OPTION out from where the zoo's PRACTISED_FROM "
-                                                            "really ends instead: practised episodes, which only "
-                                                            "`retread predict --practised` reads"),
+    practised_from: Optional[str] = typer.Option(None, help="roll OPTION out from the zoo's PRACTISED_FROM's recorded "
+                                                            "ends instead: practised episodes, which only `retread "
+                                                            "predict --practised` reads, for OPTION after PRACTISED_FROM"),
 ):
-    """Re-roll a zoo option's probe episodes from the domain's probe sampler (for the competence model; no training)."""
+    """Re-roll a zoo option's probe episodes from the domain's probe sampler (for the competence model; no training),
+    or with --practised-from its practised episodes from the option before it."""
     from retread.domains import get_domain
     from retread.domains.training import practise, reprobe
     from retread.stats import rate_with_interval

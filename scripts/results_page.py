@@ -579,22 +579,27 @@ def calibration_section(domain: str) -> list[str]:
 
 def calibration_tables(found: dict, seeds: str, path: str) -> list[str]:
     summary = found["summary"]
+    mode = found.get("mode", "a priori")
+    practised = mode == "practised"
+    # a practised file's rows are each labelled: the repaired variants' entries hold no practised episodes
+    labelled = (lambda row: [row.get("mode", "a priori")]) if practised else (lambda row: [])
     rows = [[name, f"{s['within_bound']} / {s['sequences']}", pct(s["mean_error"]), pct(s["max_error"]),
              *((f"{s['runs_interval_contains']} / {s['sequences']}", f"{s['interval_contains']} / {s['sequences']}")
                if s["interval_contains"] is not None else ("-", "-"))] for name, s in summary.items()]
-    per_sequence = [[row["variant"], row["sequence"], ci(row["measured"]),
+    per_sequence = [[row["variant"], row["sequence"], *labelled(row), ci(row["measured"]),
                      *(f"{pct(p['predicted'])} [{100 * p['interval_for_runs'][0]:.1f}, {100 * p['interval_for_runs'][1]:.1f}]"
                        for p in (row["predictions"][name] for name in ("competence", "value")))]
                     for row in found["sequences"]]
-    handovers = [[row["variant"], row["pair"], ci(row["measured"]), pct(row["covered"]),
+    handovers = [[row["variant"], row["pair"], *labelled(row), ci(row["measured"]), pct(row["covered"]),
                   *(f"{row['estimators'][name]['auroc']:.2f} / {row['estimators'][name]['brier']:.3f}"
                     for name in ("competence", "value")),
-                  f"{row['practised_ceiling']:.2f}" if "practised_ceiling" in row else "-"] for row in found["pairs"]]
-    mode = found.get("mode", "a priori")
-    practised = ("Practised: the competence data also holds the episodes each option ran from its upstream's "
-                 "recorded ends (`retread probe OPTION --practised-from UPSTREAM`), so these predictions have seen "
-                 "the pairs run and are not a priori. " if mode == "practised" else "")
-    return [f"### Calibration of the {mode} prediction, {seeds} (`{path}`)", "", practised +
+                  f"{row['handover_ceiling']:.2f}" if "handover_ceiling" in row else "-"] for row in found["pairs"]]
+    mode_column = ["mode"] if practised else []
+    intro = ("Practised: an option run after the option it was practised from (`retread probe OPTION --practised-from "
+             "UPSTREAM`, from the upstream's recorded ends) is predicted from those episodes too, so its rows have seen "
+             "the pair run and are not a priori; the summary counts those rows only (the others, the repaired "
+             "variants' among them, are the a-priori ones above). " if practised else "")
+    return [f"### Calibration of the {mode} prediction, {seeds} (`{path}`)", "", intro +
             f"Every sequence of the protocol run {found['episodes']} times per variant on seeds from {found['seed']} on, "
             f"which the oracle's sets never used, against each estimator's prediction (`{found['command']}`"
             + (f"; predicted again by the current zoo: `{found['rescore_command']}`" if "rescore_command" in found else "")
@@ -603,14 +608,14 @@ def calibration_tables(found: dict, seeds: str, path: str) -> list[str]:
             "interval widened by the runs' binomial noise.", "",
             *table(["estimator", f"within {pct(summary['competence']['bound'])}", "mean error", "largest error",
                     f"interval for {found['episodes']} runs holds the measured rate", "the rate's interval holds it"], rows),
-            *table(["variant", "sequence", "measured", "competence (interval for the runs)", "value (interval for the runs)"],
-                   per_sequence),
+            *table(["variant", "sequence", *mode_column, "measured", "competence (interval for the runs)",
+                    "value (interval for the runs)"], per_sequence),
             "Each downstream option where the real upstream handed over: per-start AUROC / Brier of its predicted success, "
             "the share of those starts among its recorded ones, and the AUROC a logistic regression fit on those "
-            f"hand-overs reaches ({CEILING_FOLDS}-fold cross-validated: the practised ceiling; far above the a-priori "
+            f"hand-overs reaches ({CEILING_FOLDS}-fold cross-validated: the hand-over ceiling; far above the competence "
             "models' AUROC, their competence data misses where the chain goes, not the embedding):", "",
-            *table(["variant", "pair", "downstream measured", "covered", "competence AUROC / Brier", "value AUROC / Brier",
-                    "practised ceiling AUROC"], handovers)]
+            *table(["variant", "pair", *mode_column, "downstream measured", "covered", "competence AUROC / Brier",
+                    "value AUROC / Brier", "hand-over ceiling AUROC"], handovers)]
 
 
 def speed_section(domain: str) -> list[str]:

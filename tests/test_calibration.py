@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS
-from retread.experiments.calibration import calibrate, practised_ceiling, rescore
+from retread.errors import RetreadError
+from retread.experiments.calibration import calibrate, handover_ceiling, rescore
 
 
 @pytest.fixture(scope="module")
@@ -69,16 +70,17 @@ def test_rescoring_with_the_same_zoo_predicts_the_same(calibration):
     assert again["summary"] == calibration["summary"]
     assert json.dumps(again["pairs"]) == json.dumps(calibration["pairs"])  # as text: an AUROC may be nan
     assert calibration["mode"] == again["mode"] == "a priori"
-    assert rescore(calibration, calibration["handed_over"], log=lambda line: None, practised=True)["mode"] == "practised"
+    with pytest.raises(RetreadError, match="--practised-from"):  # the kinematic zoo holds no practised episodes
+        rescore(calibration, calibration["handed_over"], log=lambda line: None, practised=True)
 
 
-def test_the_practised_ceiling_says_whether_the_embedding_can_rank_the_starts():
+def test_the_handover_ceiling_says_whether_the_embedding_can_rank_the_starts():
     """Outcomes the embedding decides rank near 1, outcomes it does not near chance; too few of one outcome: nan."""
     rng = np.random.default_rng(0)
     embedded = rng.normal(size=(200, 3))
-    assert practised_ceiling(embedded, embedded[:, 0] > 0) > 0.95
-    assert abs(practised_ceiling(embedded, rng.random(200) < 0.5) - 0.5) < 0.12
-    assert np.isnan(practised_ceiling(embedded, np.arange(200) < 3))
+    assert handover_ceiling(embedded, embedded[:, 0] > 0) > 0.95
+    assert abs(handover_ceiling(embedded, rng.random(200) < 0.5) - 0.5) < 0.12
+    assert np.isnan(handover_ceiling(embedded, np.arange(200) < 3))
 
 
 def test_each_variant_is_scored_with_its_own_entries(calibration):

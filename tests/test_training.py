@@ -208,8 +208,8 @@ def test_reprobe_replaces_only_the_probe_episodes(tmp_path):
 
 def test_practised_episodes_start_where_the_upstream_ends_replace_earlier_ones_and_stay_out_of_a_priori_predictions(tmp_path):
     from retread.adaptation.library import Library
+    from retread.composability.sets import mode_of
     from retread.domains.training import practise
-    from retread.planning.predict import predict
 
     domain = get_domain("kinematic")
     for option in ("grasp", "lift"):
@@ -229,10 +229,28 @@ def test_practised_episodes_start_where_the_upstream_ends_replace_earlier_ones_a
         f"retread probe lift --domain kinematic --practised-from grasp --episodes 8 --seed {entry.manifest['seed']}")
     assert entry.manifest["practised"]["upstream_result.npz"] == read_entry(tmp_path / "grasp").manifest["files"]["result.npz"]
 
-    assert len(Library.of(domain, tmp_path).record("lift").episodes) == len(old)  # a priori: as before
-    assert len(Library.of(domain, tmp_path, practised=True).record("lift").episodes) == len(new)
+    practised_library = Library.of(domain, tmp_path, practised=True)
+    assert len(Library.of(domain, tmp_path).record("lift", after=("grasp", None)).episodes) == len(old)  # a priori
+    assert len(practised_library.record("lift", after=("grasp", None)).episodes) == len(new)
+    for after in (None, ("reach", None), ("grasp", "grasp-some-adapted-entry")):  # after another upstream: a priori
+        assert not practised_library.record("lift", after=after).practised
+    records = practised_library.records(["grasp", "lift"], {})
+    assert [r.practised for r in records] == [False, True] and mode_of(records) == "practised"
+
+    grasp = read_entry(tmp_path / "grasp")  # grasp's result set re-recorded: the practised episodes are stale
+    grasp.replace_set("result", grasp.sample_set("result").subset(np.arange(10)))
+    with pytest.raises(RetreadError, match="--practised-from grasp"):
+        Library.of(domain, tmp_path, practised=True).record("lift", after=("grasp", None))
+    with pytest.raises(RetreadError, match="itself|own ends"):
+        practise(domain, "lift", "lift", 2, zoo=tmp_path)
+
+
+def test_a_practised_prediction_of_a_plan_with_nothing_practised_says_how_to_practise():
+    from retread.planning.predict import predict
+
     assert predict("pick_place", "kinematic").mode == "a priori"
-    assert predict("pick_place", "kinematic", practised=True).mode == "practised"
+    with pytest.raises(RetreadError, match="retread probe OPTION --practised-from UPSTREAM"):
+        predict("pick_place", "kinematic", practised=True)
 
 
 def test_a_broad_start_fraction_trains_that_share_from_the_probe_stager_and_judges_from_the_origin_alone():

@@ -14,7 +14,7 @@ from retread.domains.base import Domain, OptionEnv
 from retread.errors import RetreadError
 from retread.skills.checkpoint import check_spaces
 from retread.skills.option import Option, SB3Policy
-from retread.skills.rollout import SOURCE_CODES
+from retread.skills.rollout import without_sources
 from retread.skills.zoo import ZooEntry, entry_dir, list_entries, locate_entry, read_entry, resolve_variant
 
 
@@ -22,9 +22,9 @@ from retread.skills.zoo import ZooEntry, entry_dir, list_entries, locate_entry, 
 class Library:
     """A domain's zoo: ``root`` defaults to the shipped ``retread/zoo/<domain>``.
 
-    ``practised``: records keep the episodes an option ran from an upstream's real ends
-    (:func:`~retread.domains.training.practise`), so predictions from them have seen those pairs run; by default
-    they are left out and every prediction is a priori.
+    ``practised``: a record of the zoo's own option run after the zoo's own upstream it was practised from
+    (:func:`~retread.domains.training.practise`) keeps those practised episodes, so predictions from it have seen
+    that pair run; by default they are left out and every prediction is a priori.
     """
 
     domain: Domain
@@ -36,11 +36,6 @@ class Library:
     @classmethod
     def of(cls, domain: str | Domain, zoo: Path | None = None, *, practised: bool = False) -> "Library":
         return cls(get_domain(domain) if isinstance(domain, str) else domain, zoo, practised)
-
-    @property
-    def mode(self) -> str:
-        """How its predictions are labelled in every output."""
-        return "practised" if self.practised else "a priori"
 
     @property
     def root(self) -> Path:
@@ -72,12 +67,29 @@ class Library:
             known = self._verified[path] = (_signature(path, entry), entry)
         return known[1]
 
-    def record(self, option: str, variant: str | None = None) -> OptionRecord:
+    def record(self, option: str, variant: str | None = None, *, after: tuple[str, str | None] | None = None
+               ) -> OptionRecord:
+        """``after``: the option and variant a plan runs before this one, for a practised library."""
         entry = self.entry(option, variant)
         episodes = entry.sample_set("episodes")
-        if not self.practised:
-            episodes = episodes.subset(episodes.extras["source"] != SOURCE_CODES["practised"])
+        if not self._practised_after(entry, variant, after):
+            episodes = without_sources(episodes, "practised")
         return OptionRecord(option, self.domain.spec(option), entry.sample_set("origin"), entry.sample_set("result"), episodes)
+
+    def records(self, options: list[str], variants: dict[str, str | None]) -> list[OptionRecord]:
+        """The records of ``options`` run in that order, each after the one before (which a practised library asks)."""
+        return [self.record(option, variant, after=after) for option, variant, after in chain_steps(options, variants)]
+
+    def _practised_after(self, entry: ZooEntry, variant: str | None, after: tuple[str, str | None] | None) -> bool:
+        """Whether ``entry``'s practised episodes apply: a practised library, the zoo's own option after the zoo's own
+        upstream it was practised from, whose result set is still the one practised from."""
+        practised = entry.manifest.get("practised")
+        if not (self.practised and practised and variant is None and after == (practised["upstream"], None)):
+            return False
+        if self.entry(practised["upstream"]).manifest["files"]["result.npz"] != practised["upstream_result.npz"]:
+            raise RetreadError(f"{entry.path}'s practised episodes were run from another result set of "
+                               f"{practised['upstream']} than the zoo's; practise again with `{practised['command']}`")
+        return True
 
     def option(self, option: str, variant: str | None = None) -> Option:
         entry = self.entry(option, variant)
@@ -143,3 +155,9 @@ def _signature(path: Path, entry: ZooEntry) -> tuple:
             return ()
         stats.append((name, st.st_ino, st.st_ctime_ns, st.st_mtime_ns, st.st_size))
     return tuple(stats)
+
+
+def chain_steps(options: list[str], variants: dict[str, str | None]) -> list[tuple[str, str | None, tuple | None]]:
+    """(option, variant, the option and variant run before it) for ``options`` run in that order."""
+    return [(option, variants.get(option), (options[i - 1], variants.get(options[i - 1])) if i else None)
+            for i, option in enumerate(options)]

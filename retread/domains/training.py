@@ -4,17 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from retread.defaults import RUNS_DIR
 from retread.domains.base import BroadInit, Domain, Mixture, OptionTask, OwnOrigin, StartDistribution, StatePool
 from retread.errors import RetreadError, validated
 from retread.skills.config import TrainConfig, resolve
 from retread.skills.io import exclusive_dir
 from retread.skills.option import SB3Policy
-from retread.skills.rollout import SOURCE_CODES, episodes_set, merge_sets, rollout
+from retread.skills.rollout import episodes_set, merge_sets, rollout, without_sources
 from retread.skills.samples import SampleSet
-from retread.skills.training import (PROBE_SEED_OFFSET, TrainingJob, TrainResult, probe_set, result_episodes, result_set_of,
+from retread.skills.training import (PRACTISED_SEED_OFFSET, TrainingJob, TrainResult, probe_set, result_episodes, result_set_of,
                                      train)
 from retread.skills.zoo import ZooEntry, library_versions, locate_entry, named_dir, publish, read_entry, resolve_variant
 from retread.stats import rate_with_interval
@@ -119,28 +117,29 @@ def train_independent(
     return result, entry
 
 
-PRACTISED_SEED_OFFSET = PROBE_SEED_OFFSET + 5_000  # apart from the probes' episode seeds
-
-
 @validated(unchecked=("domain",))
 def practise(domain: Domain, option: str, upstream: str, episodes: int | None = None, *, seed: int | None = None,
              zoo: Path | None = None) -> tuple[ZooEntry, SampleSet]:
-    """Roll the zoo's ``option`` out from where the zoo's ``upstream`` really ends (the successful states of its
-    result set): *practised* episodes, kept in the option's episode set beside its own ones, which replace any
-    earlier practised episodes and which only a practised prediction reads (``Library(practised=True)``): a
-    prediction from them has seen the pair run, so it is no longer a priori. Returns the entry and the episodes.
+    """Roll the zoo's ``option`` out from the zoo's ``upstream``'s recorded ends (the successful states of its result
+    set, recorded from its own origin): *practised* episodes, kept in the option's episode set beside its own ones,
+    which replace any earlier practised episodes and which only a practised library reads, for the option run after
+    that upstream (``Library(practised=True).record(option, after=(upstream, None))``): a prediction from them has
+    seen the pair run, so it is no longer a priori. Returns the entry and the episodes.
     """
+    if upstream == option:
+        raise RetreadError(f"{option} cannot be practised from its own ends: name the option a plan runs before it")
     zoo = zoo or domain.zoo_dir
     path = locate_entry(zoo, option, None, domain.name)
-    entry, source = read_entry(path), read_entry(locate_entry(zoo, upstream, None, domain.name))
+    source = read_entry(locate_entry(zoo, upstream, None, domain.name))
     ends = source.sample_set("result")
     ok = ends.extras["success"].astype(bool)
     if ends.states is None or not ok.any():
         raise RetreadError(f"the zoo's {upstream} has no successful end states to practise {option} from; "
                            f"re-record its result set with `{source.regenerate}`")
-    seed = entry.manifest["seed"] if seed is None else seed
     episodes = option_config(domain, option).probe_episodes if episodes is None else episodes
     with exclusive_dir(path, "practised"):
+        entry = read_entry(path)  # under the lock: a probe run may have replaced its episodes a moment ago
+        seed = entry.manifest["seed"] if seed is None else seed
         observation_space, action_space = domain.spaces()
         policy = SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
         env = domain.make_env(option, start=StatePool(ends.states[ok]))
@@ -149,8 +148,7 @@ def practise(domain: Domain, option: str, upstream: str, episodes: int | None = 
         finally:
             env.close()
         practised = episodes_set(runs, source="practised", option=option, domain=domain.name, layout=domain.layout, seed=seed)
-        old = entry.sample_set("episodes")
-        kept = old.subset(old.extras["source"] != SOURCE_CODES["practised"])
+        kept = without_sources(entry.sample_set("episodes"), "practised")
         command = f"retread probe {option} --domain {domain.name} --practised-from {upstream} --episodes {episodes} --seed {seed}"
         entry.replace_set("episodes", merge_sets([kept, practised]), practised={
             "command": command, "upstream": upstream, "upstream_result.npz": source.manifest["files"]["result.npz"],
@@ -185,13 +183,12 @@ def reprobe(domain: Domain, option: str, episodes: int | None = None, *, variant
     config = option_config(domain, option)
     episodes = config.probe_episodes if episodes is None else episodes
     with exclusive_dir(path, "re-probed"):
+        entry = read_entry(path)  # again under the lock: a practise run may have replaced its episodes since
         observation_space, action_space = domain.spaces()
         policy = SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
         job = option_job(domain, option, start=StatePool(entry.sample_set("origin").states) if result_set else None)
         probes = probe_set(job, policy, episodes, seed)
-        old = entry.sample_set("episodes")
-        replaced = [SOURCE_CODES["probe"], *([SOURCE_CODES["result"]] if result_set else [])]
-        parts = [old.subset(~np.isin(old.extras["source"], replaced)), probes]
+        parts = [without_sources(entry.sample_set("episodes"), "probe", *(["result"] if result_set else [])), probes]
         command = f"retread probe {option} --domain {domain.name} --episodes {episodes} --seed {seed}" + \
             (f" --variant {variant}" if variant else "")
         if result_set:

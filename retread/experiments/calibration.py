@@ -16,7 +16,7 @@ runs:
   succeeded, against each estimator's pair prediction P(downstream succeeds | the upstream's recorded ends); for the
   per-start estimators also their prediction at each handed-over start: per-start AUROC, Brier score, mean predicted,
   and the share of those starts among the option's recorded ones (:meth:`~retread.composability.oracle.RecordedStarts.covers`);
-  and the AUROC a model fit on those starts reaches (:func:`practised_ceiling`: is it the data or the embedding?).
+  and the AUROC a model fit on those starts reaches (:func:`handover_ceiling`: is it the data or the embedding?).
   ``handed_over`` keeps those starts' features and outcomes (``"<variant>/<pair>"``: (features, success)), so a
   changed embedding or competence data can be scored on the same held-out episodes without running them again
   (:func:`rescore`).
@@ -33,9 +33,9 @@ from sklearn.model_selection import cross_val_predict
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from retread.adaptation.library import Library
+from retread.adaptation.library import Library, chain_steps
 from retread.composability.oracle import ESTIMATORS, PER_START_ESTIMATORS, Oracle, PairPrediction
-from retread.composability.sets import OptionRecord
+from retread.composability.sets import NothingPractised, OptionRecord, mode_of
 from retread.domains.base import OwnOrigin, StatePool
 from retread.domains.chain import measure_chain
 from retread.experiments.evaluation.protocol import AUTO, INDEPENDENT, method_variants, prefix_success, sequence_label
@@ -58,7 +58,7 @@ def start_scores(predicted: np.ndarray, success: np.ndarray) -> dict:
 CEILING_FOLDS = 5
 
 
-def practised_ceiling(embedded: np.ndarray, success: np.ndarray) -> float:
+def handover_ceiling(embedded: np.ndarray, success: np.ndarray) -> float:
     """AUROC of a logistic regression fit on the hand-overs themselves, cross-validated (:data:`CEILING_FOLDS`
     folds): how well the embedding can rank the downstream's success where the chain really goes, given data
     from there. Far above the a-priori models' AUROC, the competence data misses those starts, not the
@@ -96,6 +96,8 @@ def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUT
     library = Library.of(domain, practised=practised)
     plan = [step.option for step in htn.plan(task, initial_facts(task))]
     scorer = Scorer(library)
+    if practised and mode_of(scorer.records(plan, {})) != "practised":  # before the chains run, not after
+        raise NothingPractised()
     sequences, handovers, starts, variants = [], [], {}, {}
     for method in methods:
         mapping = variants[method] = method_variants(library, plan, method, log=log)
@@ -115,8 +117,7 @@ def calibrate(task: str, domain: str, methods: Sequence[str] = (INDEPENDENT, AUT
                 handovers.append(scorer.handover(method, mapping, plan[i], plan[i + 1], *starts[key]))
                 log(handover_line(handovers[-1]))
     return {"domain": library.domain.name, "task": task, "plan": plan, "variants": variants, "episodes": episodes, "seed": seed,
-            "mode": library.mode, "sequences": sequences, "pairs": handovers, "summary": {name: summary(sequences, name) for name in ESTIMATORS},
-            "handed_over": starts}
+            **scored(sequences, handovers, practised), "handed_over": starts}
 
 
 def rescore(result: dict, handed_over: dict, log: Callable[[str], None] = print, practised: bool = False) -> dict:
@@ -137,8 +138,18 @@ def rescore(result: dict, handed_over: dict, log: Callable[[str], None] = print,
         handovers.append(scorer.handover(row["variant"], result["variants"][row["variant"]], up, down,
                                          *handed_over[f"{row['variant']}/{row['pair']}"]))
         log(handover_line(handovers[-1]))
-    return {**result, "mode": library.mode, "sequences": sequences, "pairs": handovers,
-            "summary": {name: summary(sequences, name) for name in ESTIMATORS}, "handed_over": handed_over}
+    return {**result, **scored(sequences, handovers, practised), "handed_over": handed_over}
+
+
+def scored(sequences: list[dict], handovers: list[dict], practised: bool) -> dict:
+    """The scored rows and each estimator's summary; of a practised calibration, summed over its practised rows only
+    (the others, whose entries hold no practised episodes, the repaired variants' among them, are a priori)."""
+    mode = "practised" if practised else "a priori"
+    counted = [row for row in sequences if row["mode"] == mode]
+    if not counted:
+        raise NothingPractised()
+    return {"mode": mode, "sequences": sequences, "pairs": handovers,
+            "summary": {name: summary(counted, name) for name in ESTIMATORS}}
 
 
 class Scorer:
@@ -147,8 +158,8 @@ class Scorer:
     def __init__(self, library: Library):
         self.library = library
         self.oracles = {name: make_oracle(library, estimator=name) for name in ESTIMATORS}
-        # a pair is in several sequences; records by (option, variant), as a record's name is its option's
-        self._records: dict[tuple[str, str | None], OptionRecord] = {}
+        # a pair is in several sequences; records by (option, variant, what runs before it), as a record's name is its option's
+        self._records: dict[tuple, OptionRecord] = {}
         self._pairs: dict[tuple[int, int], PairPrediction] = {}
 
     def pair(self, up: OptionRecord, down: OptionRecord) -> PairPrediction:
@@ -159,16 +170,17 @@ class Scorer:
         return self._pairs[key]
 
     def records(self, options: Sequence[str], mapping: dict) -> list[OptionRecord]:
-        for option in options:
-            key = (option, mapping.get(option))
-            if key not in self._records:
-                self._records[key] = self.library.record(*key)
-        return [self._records[option, mapping.get(option)] for option in options]
+        steps = chain_steps(list(options), mapping)
+        for option, variant, after in steps:
+            if (option, variant, after) not in self._records:
+                self._records[option, variant, after] = self.library.record(option, variant, after=after)
+        return [self._records[step] for step in steps]
 
     def sequence(self, method: str, mapping: dict, options: Sequence[str], measured: dict) -> dict:
         records = self.records(options, mapping)
         pairs = [self.pair(up, down) for up, down in zip(records, records[1:])]
-        return {"variant": method, "sequence": sequence_label(options), "length": len(options), "measured": measured,
+        return {"variant": method, "sequence": sequence_label(options), "length": len(options), "mode": mode_of(records),
+                "measured": measured,
                 "predictions": {name: predicted_sequence(oracle, records, pairs, measured)
                                 for name, oracle in self.oracles.items()}}
 
@@ -185,15 +197,15 @@ class Scorer:
             estimators[name] = {"pair_predicted": pair.estimates[name].predicted_success / p_up if p_up else 0.0}
             if name in PER_START_ESTIMATORS:
                 estimators[name].update(start_scores(oracle.success_model(down).predict(embedded), success))
-        return {"variant": method, "pair": f"{upstream}-{downstream}", "starts": len(success),
+        return {"variant": method, "pair": f"{upstream}-{downstream}", "mode": mode_of([down]), "starts": len(success),
                 "covered": float(np.mean(self.oracles["competence"].competence(down).covers(embedded))),
                 "measured": rate_with_interval(success), "estimators": estimators,
-                "practised_ceiling": practised_ceiling(embedded, success)}
+                "handover_ceiling": handover_ceiling(embedded, success)}
 
 
 def sequence_line(row: dict) -> str:
     measured = row["measured"]
-    return (f"{row['variant']:<12} {row['sequence']:<30} measured {measured['rate']:6.1%} "
+    return (f"{row['variant']:<12} {row['sequence']:<30}{' (practised)' if row['mode'] == 'practised' else ''} measured {measured['rate']:6.1%} "
             f"[{measured['low']:.1%}, {measured['high']:.1%}]  predicted " + ", ".join(
                 f"{name} {p['predicted']:.1%}" + (f" [{p['interval'][0]:.1%}, {p['interval'][1]:.1%}]" if p["interval"] else "")
                 for name, p in row["predictions"].items()))
@@ -201,10 +213,10 @@ def sequence_line(row: dict) -> str:
 
 def handover_line(row: dict) -> str:
     upstream, downstream = row["pair"].split("-")
-    return (f"{row['variant']:<12} {downstream} from {upstream}'s real ends: measured {row['measured']['rate']:.1%}; " + "; ".join(
+    return (f"{row['variant']:<12} {downstream} from {upstream}'s real ends{' (practised)' if row['mode'] == 'practised' else ''}: measured {row['measured']['rate']:.1%}; " + "; ".join(
         f"{name} AUROC {scores['auroc']:.2f}, Brier {scores['brier']:.3f}, predicted {scores['predicted']:.1%}"
         for name, scores in row["estimators"].items() if name in PER_START_ESTIMATORS)
-        + f"; practised ceiling AUROC {row['practised_ceiling']:.2f}")
+        + f"; hand-over ceiling AUROC {row['handover_ceiling']:.2f}")
 
 
 def summary(sequences: Sequence[dict], estimator: str, bound: float = 0.05) -> dict:

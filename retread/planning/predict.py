@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from retread.composability.oracle import Oracle, PairPrediction, SequencePrediction
+from retread.composability.sets import NothingPractised, mode_of
 from retread.defaults import DEFAULT_ESTIMATOR, DEFAULT_THRESHOLD
 from retread.planning import htn
 from retread.adaptation.library import Library
@@ -23,7 +24,7 @@ class TaskPrediction:
     plan: list[htn.PlanStep]
     sequence: SequencePrediction
     variants: dict[str, str | None]
-    mode: str  # Library.mode: "a priori", or "practised" when the records kept episodes from upstreams' real ends
+    mode: str  # mode_of(records): "a priori", or "practised" when a record kept episodes practised after its upstream
 
     @property
     def pairs(self) -> list[PairPrediction]:
@@ -64,9 +65,9 @@ def predict(
     """Plan ``task`` and predict every pair and the whole sequence, without executing anything.
 
     ``variants`` maps an option name to an adapted zoo entry to use instead of
-    the independent one. ``domain`` defaults to the task's own (``open_door``: ``kinova3-door``). ``practised``: the
-    competence data keeps the episodes each option ran from an upstream's real ends (``retread probe OPTION
-    --practised-from UPSTREAM``), so the prediction is labelled ``practised``, no longer a priori.
+    the independent one. ``domain`` defaults to the task's own (``open_door``: ``kinova3-door``). ``practised``: an
+    option's competence data keeps the episodes it ran from the recorded ends of the option before it (``retread
+    probe OPTION --practised-from UPSTREAM``), so the prediction is labelled ``practised``, no longer a priori.
     """
     if variants is not None and not isinstance(variants, dict):
         raise RetreadError(f"variants must map option names to adapted zoo entries, got {variants!r}")
@@ -74,5 +75,8 @@ def predict(
     library = Library.of(htn.task_domain(task, domain), practised=practised)
     oracle = make_oracle(library, estimator=estimator, threshold=threshold, seed=seed)  # bad input fails first
     variants = {step.option: (variants or {}).get(step.option) for step in plan}
-    records = [library.record(step.option, variants[step.option]) for step in plan]
-    return TaskPrediction(task, library.domain.name, plan, oracle.sequence(records), variants, library.mode)
+    records = library.records([step.option for step in plan], variants)
+    if practised and mode_of(records) != "practised":
+        raise NothingPractised()
+    return TaskPrediction(task, library.domain.name, plan, oracle.sequence(records), variants, mode_of(records))
+

@@ -53,7 +53,12 @@ def success_rate(episodes: list[Episode]) -> float:
     return float(np.mean([e.success for e in episodes])) if episodes else 0.0
 
 
-SOURCE_CODES = {"train": 0, "eval": 1, "probe": 2, "result": 3, "practised": 4}  # practised: run from an upstream's real ends
+SOURCE_CODES = {"train": 0, "eval": 1, "probe": 2, "result": 3, "practised": 4}  # practised: from an upstream's recorded ends
+
+
+def without_sources(episodes: SampleSet, *sources: str) -> SampleSet:
+    """``episodes`` less those recorded as any of ``sources`` (names of :data:`SOURCE_CODES`)."""
+    return episodes.subset(~np.isin(episodes.extras["source"], [SOURCE_CODES[name] for name in sources]))
 
 
 def episodes_set(

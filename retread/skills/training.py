@@ -56,6 +56,7 @@ from retread.stats import rate_with_interval
 
 RESULT_SEED_OFFSET = 30_000  # apart from the eval (+10k) and confirmation (+20k) episode seeds
 PROBE_SEED_OFFSET = 40_000  # and from the result set's
+PRACTISED_SEED_OFFSET = 45_000  # and from the probes'
 CHECKPOINT_PARTS = ("model.zip", "replay.pkl", "origin.npz", "episode.npz", "state.json")
 # parts a checkpoint travels without (git keeps neither): the resume is then not exact, and says so
 TRAVELS_WITHOUT = ("replay.pkl", "episode.npz")

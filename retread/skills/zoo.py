@@ -74,8 +74,10 @@ class ZooEntry:
             if not file.exists():
                 raise RetreadError(f"zoo entry {self.path} is missing {name}; regenerate it with `{self.regenerate}`")
             if sha256_file(file) != digest:
-                remake = " then ".join(f"`{self.manifest[part]['command']}`" for part in ("probes", "practised")
-                                       if name == "episodes.npz" and part in self.manifest) or f"`{self.regenerate}`"
+                # the probe and practise commands read the entry, so they follow a regeneration, never replace it
+                remake = " then ".join(f"`{command}`" for command in [self.regenerate, *(
+                    self.manifest[part]["command"] for part in ("probes", "practised")
+                    if name == "episodes.npz" and part in self.manifest)])
                 raise RetreadError(
                     f"{file} does not match the SHA-256 in {self.path / 'manifest.json'} (corrupt or edited); "
                     f"restore it with `git checkout -- {file}` or regenerate it with {remake}"

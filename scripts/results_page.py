@@ -633,6 +633,14 @@ def speed_section(domain: str) -> list[str]:
                   "What the wrapper does per step, each part timed alone:", "",
                   *table(["part", "per step", "of the bare step"],
                          [[name, f"{us:.0f} µs", pct(us / 1e3 / env["bare_ms"])] for name, us in env["parts_us"].items()])]
+    latency = read_json(FIGURES / f"{domain}-predict-latency.json")
+    if latency is not None:
+        lines += [f"### Predict-only latency (`retread predict {latency['task']}`)", "",
+                  f"Wall time of the command, each run a fresh process: cold, into an empty fit cache, then warm "
+                  f"(`{latency['command']}`).", "",
+                  *table(["cold", "warm, median", "warm runs"],
+                         [[f"{latency['cold_s']:.2f} s", f"{latency['warm_median_s']:.2f} s",
+                           " / ".join(f"{t:.2f}" for t in latency["warm_s"])]])]
     training = read_json(FIGURES / f"training-speed-{domain}.json")
     if training is not None:
         lines += [f"### Training speed ({training['option']}, SB3 SAC with one update per step)", "",

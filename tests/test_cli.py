@@ -71,6 +71,17 @@ def test_predict_constructs_no_simulator(estimator):
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
+@needs_zoo
+def test_a_warm_prediction_loads_no_scikit_learn(tmp_path):
+    """Its fits come from the cache: importing scikit-learn alone would be a second of a 3-second budget."""
+    code = ("import sys; from retread.planning.predict import predict; predict('pick_place', 'kinematic'); "
+            "print('sklearn' in sys.modules)")
+    env = {**os.environ, "RETREAD_CACHE_DIR": str(tmp_path)}
+    runs = [subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env).stdout.split()[-1]
+            for _ in range(2)]
+    assert runs == ["True", "False"]  # the cold one fits
+
+
 def test_missing_zoo_names_the_train_command(tmp_path):
     from retread.adaptation.library import Library
     from retread.errors import RetreadError

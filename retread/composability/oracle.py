@@ -34,8 +34,6 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.special import expit
-from sklearn.linear_model import LogisticRegression
-from sklearn.model_selection import StratifiedKFold, cross_val_score
 
 from retread.composability.distance import QUERY_WORKERS, PoseIndex
 from retread.composability.sets import OptionRecord
@@ -195,6 +193,8 @@ def fit_relevance_weights(standardised: np.ndarray, success: np.ndarray) -> np.n
     """
     if len(np.unique(success)) < 2:
         return np.ones(standardised.shape[1])
+    from sklearn.linear_model import LogisticRegression  # here: a cached fit never loads scikit-learn (1 s of imports)
+
     fit = LogisticRegression(C=1.0, max_iter=2000).fit(_quadratic(standardised), success)
     coef = np.abs(fit.coef_[0]).reshape(2, -1).sum(axis=0)
     return coef / coef.max() if coef.max() > 0 else np.ones_like(coef)
@@ -277,7 +277,9 @@ class SuccessModel(RecordedStarts):
         return counts, (taken * self.success[wide]).sum(axis=2) / np.maximum(taken.sum(axis=2), 1)
 
 
-def _logit(C: float) -> LogisticRegression:
+def _logit(C: float):
+    from sklearn.linear_model import LogisticRegression  # as in fit_relevance_weights
+
     return LogisticRegression(C=C, solver="newton-cholesky", max_iter=100)
 
 
@@ -332,6 +334,8 @@ class ValueModel(RecordedStarts):
         success = self.success.astype(int)
         if np.bincount(success).min() < VALUE_FOLDS:
             return np.concatenate([[1.0], self._fit(1.0)])
+        from sklearn.model_selection import StratifiedKFold, cross_val_score
+
         folds = StratifiedKFold(VALUE_FOLDS, shuffle=True, random_state=0)  # the episodes are stored by source
         scores = [cross_val_score(_logit(C), _quadratic(self.standardised), success, cv=folds, scoring="neg_log_loss").mean()
                   for C in VALUE_CS]

@@ -42,11 +42,13 @@ def main() -> None:
         env = {**os.environ, "RETREAD_CACHE_DIR": cache}
         cold = timed_run(argv, env)
         warm = [timed_run(argv, env) for _ in range(args.repeats)]
+    # the KD-tree queries run on every core, so another job on the machine slows them: say how busy it was
     result = {"task": args.task, "domain": args.domain, "cold_s": cold, "warm_s": warm,
-              "warm_median_s": statistics.median(warm),
+              "warm_median_s": statistics.median(warm), "load_average": os.getloadavg()[0], "cores": os.cpu_count(),
               "command": shlex.join(["python", "benchmarks/predict_latency.py", *sys.argv[1:]])}
     print(f"retread predict {args.task} --domain {args.domain}: cold {cold:.2f} s, warm median "
-          f"{result['warm_median_s']:.2f} s over {args.repeats} (each a fresh process)")
+          f"{result['warm_median_s']:.2f} s over {args.repeats} (each a fresh process; load average "
+          f"{result['load_average']:.2f} on {result['cores']} cores)")
     if args.json:
         write_bytes_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
 

@@ -637,7 +637,8 @@ def speed_section(domain: str) -> list[str]:
     if latency is not None:
         lines += [f"### Predict-only latency (`retread predict {latency['task']}`)", "",
                   f"Wall time of the command, each run a fresh process: cold, into an empty fit cache, then warm "
-                  f"(`{latency['command']}`).", "",
+                  f"(`{latency['command']}`; load average {latency['load_average']:.2f} on {latency['cores']} cores: the "
+                  f"queries use every core, so a job beside it slows it).", "",
                   *table(["cold", "warm, median", "warm runs"],
                          [[f"{latency['cold_s']:.2f} s", f"{latency['warm_median_s']:.2f} s",
                            " / ".join(f"{t:.2f}" for t in latency["warm_s"])]])]

@@ -117,6 +117,12 @@ def train_independent(
     return result, entry
 
 
+def entry_policy(domain: Domain, entry: ZooEntry) -> SB3Policy:
+    """The entry's policy, its checkpoint checked against the domain's observation and action spaces."""
+    observation_space, action_space = domain.spaces()
+    return SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
+
+
 @validated(unchecked=("domain",))
 def practise(domain: Domain, option: str, upstream: str, episodes: int | None = None, *, seed: int | None = None,
              zoo: Path | None = None) -> tuple[ZooEntry, SampleSet]:
@@ -140,8 +146,7 @@ def practise(domain: Domain, option: str, upstream: str, episodes: int | None = 
     with exclusive_dir(path, "practised"):
         entry = read_entry(path)  # under the lock: a probe run may have replaced its episodes a moment ago
         seed = entry.manifest["seed"] if seed is None else seed
-        observation_space, action_space = domain.spaces()
-        policy = SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
+        policy = entry_policy(domain, entry)
         env = domain.make_env(option, start=StatePool(ends.states[ok]))
         try:
             runs = rollout(env, policy, episodes, seed=seed + PRACTISED_SEED_OFFSET)
@@ -184,8 +189,7 @@ def reprobe(domain: Domain, option: str, episodes: int | None = None, *, variant
     episodes = config.probe_episodes if episodes is None else episodes
     with exclusive_dir(path, "re-probed"):
         entry = read_entry(path)  # again under the lock: a practise run may have replaced its episodes since
-        observation_space, action_space = domain.spaces()
-        policy = SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
+        policy = entry_policy(domain, entry)
         job = option_job(domain, option, start=StatePool(entry.sample_set("origin").states) if result_set else None)
         probes = probe_set(job, policy, episodes, seed)
         parts = [without_sources(entry.sample_set("episodes"), "probe", *(["result"] if result_set else [])), probes]

@@ -618,6 +618,29 @@ def calibration_tables(found: dict, seeds: str, path: str) -> list[str]:
                     "value AUROC / Brier", "hand-over ceiling AUROC"], handovers)]
 
 
+def restaging_section(domain: str) -> list[str]:
+    found = read_json(FIGURES / f"{domain}-handover-restaging.json")
+    if found is None:
+        return []
+    contents = list(found["rows"][0]["by_contents"])
+    rows = [[row["start"], ci(row["success"]), *(ci(row["by_contents"][name]) for name in contents),
+             f"{row['largest_change']['hand_mm']:.1f} mm / {row['largest_change']['cup_mm']:.1f} mm / "
+             f"{row['largest_change']['tilt_deg']:.1f} deg / {row['largest_change']['arm_joints_rad']:.2f} rad"]
+            for row in found["rows"]]
+    return [f"### What place's competence data misses where {found['pair'].split('-')[0]} hands over", "",
+            f"{found['pair'].split('-')[1].capitalize()} run from each of the {found['handed_over']} states where "
+            f"{found['pair'].split('-')[0]} (from its own origin, {found['episodes']} runs on seeds from {found['seed']}, "
+            "development seeds) really handed over: as it was, at rest, with the cup re-gripped in the calibrated grasp "
+            "at the same hand pose and joints, and re-staged as place's probes are (the same hand pose, the calibrated "
+            f"grasp, the joints by IK from home) (`{found['command']}`). The starts barely differ in what the oracle "
+            "embeds (largest change of the hand, the cup, its tilt; and of the arm's joints, which the feature layout "
+            "does not hold), yet where carry really left it place succeeds least, a full cup above all: the motion and, "
+            "more, the grip a real grasp carried that far leaves (not the arm's posture: re-gripped and re-staged "
+            "agree) are what place's staged probes, all at rest in the calibrated grasp or far off it, never hold, "
+            "so no model fitted on them ranks the real hand-overs as well as the hand-over ceiling above.", "",
+            *table(["place started", "success", *contents, "largest change: hand / cup / tilt / arm joints"], rows)]
+
+
 def speed_section(domain: str) -> list[str]:
     lines = []
     env = read_json(FIGURES / f"{domain}-env-speed.json")
@@ -669,7 +692,7 @@ def page() -> str:
         library = Library.of(domain)
         lines += [f"## {domain}", ""]
         for section in (zoo_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
-                        unfinished_section(library), plans_section(library), plan_samples_section(domain, library), runs_section(domain), heldout_section(domain), protocol_section(domain), calibration_section(domain),
+                        unfinished_section(library), plans_section(library), plan_samples_section(domain, library), runs_section(domain), heldout_section(domain), protocol_section(domain), calibration_section(domain), restaging_section(domain),
                         speed_section(domain)):
             text = with_ids("\n".join(section), library).strip("\n")
             lines += [*text.splitlines(), ""] if text else []  # one blank line after each section

@@ -180,15 +180,15 @@ def held_grasp(sim: Kinova3Simulator) -> dict:
 
 
 def stage_holding(sim: Kinova3Simulator, cup_pos, ee_mat, *, settle: int = HOLD_SETTLE_STEPS,
-                  in_hand: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
+                  in_hand: tuple[np.ndarray, np.ndarray] | None = None, q_seed=None) -> bool:
     """Cup held in the closed gripper, cup centre at ``cup_pos``, gripper orientation ``ee_mat``; the calibrated
     grasp, or ``in_hand`` = (shift of the cup, rotation vector of its turn), both in the grip-site frame, off it
-    (:func:`sample_in_hand`)."""
+    (:func:`sample_in_hand`). The arm's IK starts from ``q_seed`` (default: home, whose posture it keeps)."""
     grasp = held_grasp(sim)
     shift, turn = in_hand if in_hand is not None else (np.zeros(3), np.zeros(3))
     cup_pos = np.asarray(cup_pos, dtype=np.float64)
     ee_pos = cup_pos - ee_mat @ (grasp["cup_offset"] + shift)
-    _, ok = sim.solve_ik(ee_pos, ee_mat)
+    _, ok = sim.solve_ik(ee_pos, ee_mat, q_seed)
     sim.set_gripper(grasp["gripper_qpos"], 1.0)
     angle = float(np.linalg.norm(turn))
     in_hand_turn = rot_axis(turn / angle, angle) if angle > 0 else np.eye(3)

@@ -852,6 +852,25 @@ def test_cup_in_hand_probes_cover_the_in_hand_poses_a_chain_hands_over(domain, o
         assert spread[0] <= np.percentile(chain_offset[:, axis], 5) and spread[1] >= np.percentile(chain_offset[:, axis], 95)
 
 
+def test_holding_staged_from_the_arms_own_joints_keeps_its_posture(domain, sim):
+    """``q_seed``: IK from where the arm is keeps its posture, where IK from home takes home's (the re-grip and the
+    re-stage of benchmarks/handover_restaging.py)."""
+    from retread.domains.kinova3.staging import stage_holding
+
+    stage(domain, sim, "carry", np.random.default_rng(31))
+    cup, (ee_pos, ee_mat) = sim.d.xpos[sim.cup_body].copy(), sim.ee_pose()
+    # the same hand pose in another posture: IK from turned upper-arm and forearm joints, not pulled back to home
+    joints = sim.d.qpos[sim.arm_qpos].copy()
+    other = sim.solve_ik(ee_pos, ee_mat, joints + np.array([0.0, 0.0, 1.2, 0.0, -0.5, 0.0, 0.0]), iters=200, null_gain=0.0)[0]
+    moved = {}
+    for seed in ("own", "home"):
+        sim.d.qpos[sim.arm_qpos] = other
+        sim.finish_staging()
+        stage_holding(sim, cup, ee_mat, q_seed=other if seed == "own" else None)
+        moved[seed] = np.abs(sim.d.qpos[sim.arm_qpos] - other).max()
+    assert moved["own"] < 0.05 and moved["home"] > 0.3, moved
+
+
 def test_place_probes_cover_where_carry_really_ends(domain):
     """Place's competence data reaches as high and as tilted as carry's real ends (else the oracle extrapolates)."""
     from retread.adaptation.library import Library

@@ -15,8 +15,8 @@ is left out and counted), each from:
   are staged (:func:`~retread.domains.kinova3.staging.stage_holding`).
 
 The oracle's embedding of the four starts is nearly the same (the largest differences are written beside the
-rates), so where their success differs, by the cup's contents above all, it differs on what the embedding and the
-probes do not hold. Kinova3 only; no a-priori prediction reads these runs.
+rates), and so is place's a-priori competence there (written beside them too), so where their success differs, by
+the cup's contents above all, it differs on what the embedding and the probes do not hold. Kinova3 only; no a-priori prediction reads these runs.
 """
 
 from __future__ import annotations
@@ -101,6 +101,7 @@ def main() -> None:
         runner.close()
     contents = np.array(contents)
     embedded = {v: library.domain.oracle_embedding(LAYOUT.view(np.array(starts[v]))) for v in VARIANTS}
+    competence = library.oracle(estimator="competence").success_model(library.record("place"))  # a priori, as predict
     rows = []
     for change in VARIANTS:
         ok = np.array(outcomes[change])
@@ -108,6 +109,7 @@ def main() -> None:
         tilt = np.degrees(np.arccos(np.clip(cup_axis_cos(view), -1, 1)) - np.arccos(np.clip(cup_axis_cos(exact), -1, 1)))
         rows.append({
             "start": change or "as handed over", "success": rate_with_interval(ok),
+            "predicted": float(competence.predict(embedded[change]).mean()),
             "by_contents": {name: rate_with_interval(ok[contents == c]) for c, name in CONTENTS.items()},
             "largest_change": {
                 "embedding": float(np.abs(embedded[change] - embedded[None]).max()),
@@ -123,7 +125,8 @@ def main() -> None:
     print(f"{len(contents)} hand-overs compared, {dropped} left out (a re-staged start fell outside place's INIT)")
     for row in rows:
         s = row["success"]
-        print(f"{row['start']:<15} place {s['rate']:6.1%} [{s['low']:.1%}, {s['high']:.1%}] n={s['n']}  " + ", ".join(
+        print(f"{row['start']:<15} place {s['rate']:6.1%} [{s['low']:.1%}, {s['high']:.1%}] n={s['n']}, predicted "
+              f"{row['predicted']:.1%}  " + ", ".join(
             f"{name} {r['rate']:.0%}" for name, r in row["by_contents"].items()) + f"  (largest change {row['largest_change']})")
     if args.json:
         write_bytes_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())

@@ -623,7 +623,7 @@ def restaging_section(domain: str) -> list[str]:
     if found is None:
         return []
     contents = list(found["rows"][0]["by_contents"])
-    rows = [[row["start"], ci(row["success"]), *(ci(row["by_contents"][name]) for name in contents),
+    rows = [[row["start"], ci(row["success"]), pct(row["predicted"]), *(ci(row["by_contents"][name]) for name in contents),
              f"{row['largest_change']['hand_mm']:.1f} mm / {row['largest_change']['cup_mm']:.1f} mm / "
              f"{row['largest_change']['tilt_deg']:.1f} deg / {row['largest_change']['arm_joints_rad']:.2f} rad"]
             for row in found["rows"]]
@@ -634,11 +634,12 @@ def restaging_section(domain: str) -> list[str]:
             "at the same hand pose and joints, and re-staged as place's probes are (the same hand pose, the calibrated "
             f"grasp, the joints by IK from home) (`{found['command']}`). The starts barely differ in what the oracle "
             "embeds (largest change of the hand, the cup, its tilt; and of the arm's joints, which the feature layout "
-            "does not hold), yet where carry really left it place succeeds least, a full cup above all: the motion and, "
+            "does not hold) and place's a-priori competence there hardly moves, yet where carry really left it place succeeds least, a full cup above all: the motion and, "
             "more, the grip a real grasp carried that far leaves (not the arm's posture: re-gripped and re-staged "
             "agree) are what place's staged probes, all at rest in the calibrated grasp or far off it, never hold, "
             "so no model fitted on them ranks the real hand-overs as well as the hand-over ceiling above.", "",
-            *table(["place started", "success", *contents, "largest change: hand / cup / tilt / arm joints"], rows)]
+            *table(["place started", "success", "competence predicted", *contents,
+                    "largest change: hand / cup / tilt / arm joints"], rows)]
 
 
 def speed_section(domain: str) -> list[str]:

@@ -76,7 +76,8 @@ def main() -> None:
     carry, place = (library.option(name).policy for name in ("carry", "place"))
     runner = ChainRunner(library.domain, ["carry", "place"])
     start, dropped = time.perf_counter(), 0
-    contents, outcomes, starts, joints = [], {v: [] for v in VARIANTS}, {v: [] for v in VARIANTS}, {v: [] for v in VARIANTS}
+    contents = []  # of each hand-over compared
+    outcomes, starts, joints = ({v: [] for v in VARIANTS} for _ in range(3))  # per variant, one per hand-over
     try:
         for e in range(args.episodes):
             if e and e % 20 == 0:

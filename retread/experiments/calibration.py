@@ -203,9 +203,14 @@ class Scorer:
                 "handover_ceiling": handover_ceiling(embedded, success)}
 
 
+def practised_tag(row: dict) -> str:
+    """What a printed row says of its mode: nothing a priori, which every row is unless practised."""
+    return " (practised)" if row["mode"] == "practised" else ""
+
+
 def sequence_line(row: dict) -> str:
     measured = row["measured"]
-    return (f"{row['variant']:<12} {row['sequence']:<30}{' (practised)' if row['mode'] == 'practised' else ''} measured {measured['rate']:6.1%} "
+    return (f"{row['variant']:<12} {row['sequence']:<30}{practised_tag(row)} measured {measured['rate']:6.1%} "
             f"[{measured['low']:.1%}, {measured['high']:.1%}]  predicted " + ", ".join(
                 f"{name} {p['predicted']:.1%}" + (f" [{p['interval'][0]:.1%}, {p['interval'][1]:.1%}]" if p["interval"] else "")
                 for name, p in row["predictions"].items()))
@@ -213,7 +218,8 @@ def sequence_line(row: dict) -> str:
 
 def handover_line(row: dict) -> str:
     upstream, downstream = row["pair"].split("-")
-    return (f"{row['variant']:<12} {downstream} from {upstream}'s real ends{' (practised)' if row['mode'] == 'practised' else ''}: measured {row['measured']['rate']:.1%}; " + "; ".join(
+    return (f"{row['variant']:<12} {downstream} from {upstream}'s real ends{practised_tag(row)}: "
+            f"measured {row['measured']['rate']:.1%}; " + "; ".join(
         f"{name} AUROC {scores['auroc']:.2f}, Brier {scores['brier']:.3f}, predicted {scores['predicted']:.1%}"
         for name, scores in row["estimators"].items() if name in PER_START_ESTIMATORS)
         + f"; hand-over ceiling AUROC {row['handover_ceiling']:.2f}")

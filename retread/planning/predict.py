@@ -79,4 +79,3 @@ def predict(
     if practised and mode_of(records) != "practised":
         raise NothingPractised()
     return TaskPrediction(task, library.domain.name, plan, oracle.sequence(records), variants, mode_of(records))
-

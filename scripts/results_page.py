@@ -399,28 +399,51 @@ def repairs_section(library: Library) -> list[str]:
             *curves, ""]
 
 
+def samples_to_converge(state: dict | None) -> tuple[str, int | None]:
+    """A committed run's samples to convergence as a cell, and as a number if it converged."""
+    if state is None:
+        return "not measured", None
+    if state["converged_at"] is not None:
+        return f"{state['converged_at']:,}", state["converged_at"]
+    return f"not converged by {state['steps']:,} (eval {curve(state['curve'])})", None
+
+
+def reuse_ratio(reused: int | None, scratch_state: dict | None) -> str:
+    """reused / scratch samples; a bound while the run from scratch has not converged."""
+    _, scratch = samples_to_converge(scratch_state)
+    if reused is None or scratch_state is None:
+        return "-"
+    return f"{reused / scratch:.2f}" if scratch is not None else f"< {reused / scratch_state['steps']:.2f}"
+
+
 def reuse_section(library: Library) -> list[str]:
     """Options carried over from another domain's zoo (``retread train OPTION --reuse DOMAIN``), against training
-    them here from scratch (the committed checkpoint of ``runs/<domain>/<option>-seed<seed>``)."""
+    them here from scratch (the committed checkpoint of ``runs/<domain>/<option>-seed<seed>``); then the same pair of
+    runs on other training seeds, where both are committed."""
     checkpoints = committed_checkpoints(library.domain.name)
-    rows, totals = [], [0, 0]  # reused, from scratch, over the options whose scratch run converged
+    rows, totals, other_seeds = [], [0, 0], []  # totals: reused, from scratch, over the options whose scratch run converged
     for entry in library.entries():
         m = entry.manifest
         if "reused_from" not in m:
             continue
         reused = spent(m)
-        scratch_run = f"runs/{library.domain.name}/{m['option']}-seed{m['seed']}"
-        state = checkpoints.get(scratch_run)
-        if state is None:
-            scratch, ratio = "not measured", "-"
-        elif state["converged_at"] is not None:
-            scratch, ratio = f"{state['converged_at']:,}", f"{reused / state['converged_at']:.2f}"
-            totals = [totals[0] + reused, totals[1] + state["converged_at"]]
-        else:
-            scratch = f"not converged in {state['steps']:,} (eval {curve(state['curve'])})"
-            ratio = f"< {reused / state['steps']:.2f}"
+        runs = f"runs/{library.domain.name}/{m['option']}"
+        state = checkpoints.get(f"{runs}-seed{m['seed']}")
+        scratch, converged_at = samples_to_converge(state)
+        if converged_at is not None:
+            totals = [totals[0] + reused, totals[1] + converged_at]
         as_it_came = pct(m["curve"][0][1]) if m["curve"] and m["curve"][0][0] == 0 else "-"
-        rows.append([m["option"], m["reused_from"]["domain"], as_it_came, f"{reused:,}", scratch, ratio, f"`{m['command']}`"])
+        rows.append([m["option"], m["reused_from"]["domain"], as_it_came, f"{reused:,}", scratch, reuse_ratio(reused, state),
+                     f"`{m['command']}`"])
+        source = m["reused_from"]["domain"]
+        for run, reuse_state in checkpoints.items():
+            seed = re.fullmatch(rf"{re.escape(m['option'])}-from-{re.escape(source)}-seed(\d+)", Path(run).name)
+            if seed is None or int(seed[1]) == m["seed"]:
+                continue
+            reused_cell, reused_samples = samples_to_converge(reuse_state)
+            scratch_state = checkpoints.get(f"{runs}-seed{seed[1]}")
+            other_seeds.append([m["option"], seed[1], reused_cell, samples_to_converge(scratch_state)[0],
+                                reuse_ratio(reused_samples, scratch_state)])
     if not rows:
         return []
     if len(rows) > 1 and all(row[5][0].isdigit() for row in rows):
@@ -434,6 +457,11 @@ def reuse_section(library: Library) -> list[str]:
             f"(`retread train OPTION --domain {library.domain.name} --no-publish`, whose committed checkpoint is read).", "",
             *table(["option", "reused from", "success as it came", "samples, reused", "samples, from scratch",
                     "reused / scratch", "command"], rows),
+            *(["The same two runs on other training seeds (`retread train OPTION --domain "
+               f"{library.domain.name} --seed SEED --no-publish`, with and without `--reuse DOMAIN`; a run not finished "
+               "resumes with `--resume`):", "",
+               *table(["option", "seed", "samples, reused", "samples, from scratch", "reused / scratch"], other_seeds)]
+              if other_seeds else []),
             *(["Other settings tried for a reuse (`retread train OPTION --reuse DOMAIN --no-publish --run-dir RUN`, "
                "with the hyperparameters its resolved config records):", "",
                *table(["run", "steps", "converged", "eval success at each check", "config"], tried)] if tried else [])]
@@ -455,11 +483,12 @@ def run_names(manifest: dict) -> tuple[str, ...]:
 
 def unfinished_section(library: Library) -> list[str]:
     names = {name for e in library.entries() for name in run_names(e.manifest)}
+    names |= {e.manifest["option"] for e in library.entries() if "reused_from" in e.manifest}  # its baselines: reuse's section
     rows = []
     for run, state in committed_checkpoints(library.domain.name).items():
         if (re.sub(r"-seed\d+$", "", Path(run).name) in names or state.get("converged_at") is not None
                 or REUSE_TRIAL.fullmatch(Path(run).name)):
-            continue  # published (its zoo entry says more), a converged baseline not published, or a reuse tried
+            continue  # published (its zoo entry says more), a baseline not published, or a reuse tried
         rows.append([f"`{run}`", f"{state['steps']:,}", curve(state["curve"]), pct(state["best_success"])])
     if not rows:
         return []

@@ -410,10 +410,11 @@ def samples_to_converge(state: dict | None) -> tuple[str, int | None]:
 
 def reuse_ratio(reused: int | None, scratch_state: dict | None) -> str:
     """reused / scratch samples; a bound while the run from scratch has not converged."""
-    _, scratch = samples_to_converge(scratch_state)
     if reused is None or scratch_state is None:
         return "-"
-    return f"{reused / scratch:.2f}" if scratch is not None else f"< {reused / scratch_state['steps']:.2f}"
+    if scratch_state["converged_at"] is not None:
+        return f"{reused / scratch_state['converged_at']:.2f}"
+    return f"< {reused / scratch_state['steps']:.2f}"
 
 
 def reuse_section(library: Library) -> list[str]:

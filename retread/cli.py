@@ -303,6 +303,8 @@ def train_cmd(
     force: bool = typer.Option(False, help="publish even a run that did not converge or measures below the zoo's entry"),
     reuse: Optional[str] = typer.Option(None, help="start from this domain's trained OPTION (e.g. kinova3: the cup's "
                                         "reach, carried to the door) instead of from scratch"),
+    residual: bool = typer.Option(False, help="with --reuse: keep the reused policy as it is, acting through the "
+                                  "domain's view of the task, and train only a correction on top of it"),
 ):
     """Train OPTION independently from its own origin sampler until it converges."""
     from retread.domains import get_domain
@@ -312,7 +314,7 @@ def train_cmd(
     choose("option", option, dom.option_names)
     result, entry = train_independent(dom, option, steps=steps, seed=seed, resume=resume, run_dir=run_dir,
                                       publish_to_zoo=publish, force=force, progress=sys.stdout.isatty(),
-                                      reuse=get_domain(reuse) if reuse is not None else None)
+                                      reuse=get_domain(reuse) if reuse is not None else None, residual=residual)
     state = "converged" if result.converged else "did NOT converge (budget exhausted; the best policy so far is kept, marked not converged)"
     console.print(f"{option}: {state} after {result.steps} steps; own-origin success {_interval(result.success)}; {result.wall_time:.0f} s")
     if entry:

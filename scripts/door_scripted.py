@@ -47,7 +47,7 @@ def scripted_action(option: str, features: np.ndarray) -> np.ndarray:
     a = np.zeros(7)
     a[6] = 1.0  # close
     if option == "reach":
-        front = np.column_stack([v, np.cross(-n, v), -n])  # site x along the lever's height, site z into the door
+        front = do.front_grasp_orientation(v, n)
         turn = _rotation_to(front, f["ee_quat"])
         lined_up = np.linalg.norm(to_handle - (to_handle @ n) * n) < 0.01 and np.linalg.norm(turn) < 0.1
         goal = f["handle_pos"] + (0.0 if lined_up else STANDOFF) * n

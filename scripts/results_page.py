@@ -445,8 +445,9 @@ def reuse_section(library: Library) -> list[str]:
             scratch_state = checkpoints.get(f"{runs}-seed{seed[1]}")
             other_seeds.append([m["option"], seed[1], reused_cell, samples_to_converge(scratch_state)[0],
                                 reuse_ratio(reused_samples, scratch_state)])
+    residuals = residual_rows(library.domain.name, checkpoints)
     if not rows:
-        return []
+        return residuals
     if len(rows) > 1 and all(row[5][0].isdigit() for row in rows):
         rows.append(["all of them", "", "", f"{totals[0]:,}", f"{totals[1]:,}", f"{totals[0] / totals[1]:.2f}", ""])
     tried = [[f"`{run}`", f"{state['steps']:,}", "yes" if state["converged_at"] is not None else "no",
@@ -465,7 +466,34 @@ def reuse_section(library: Library) -> list[str]:
               if other_seeds else []),
             *(["Other settings tried for a reuse (`retread train OPTION --reuse DOMAIN --no-publish --run-dir RUN`, "
                "with the hyperparameters its resolved config records):", "",
-               *table(["run", "steps", "converged", "eval success at each check", "config"], tried)] if tried else [])]
+               *table(["run", "steps", "converged", "eval success at each check", "config"], tried)] if tried else []),
+            *residuals]
+
+
+# a residual reuse run: runs/<domain>/<option>-residual-from-<domain>-seed<seed>
+RESIDUAL_RUN = re.compile(r"([a-z]+)-residual-from-(.+)-seed(\d+)")
+
+
+def residual_rows(domain: str, checkpoints: dict[str, dict]) -> list[str]:
+    """Residual reuse runs (``--reuse DOMAIN --residual``), each against the same option trained here from scratch
+    on the same seed."""
+    rows = []
+    for run, state in checkpoints.items():
+        match = RESIDUAL_RUN.fullmatch(Path(run).name)
+        if match is None:
+            continue
+        option, source, seed = match.groups()
+        cell, samples = samples_to_converge(state)
+        scratch_state = checkpoints.get(f"runs/{domain}/{option}-seed{seed}")
+        rows.append([option, source, seed, cell, samples_to_converge(scratch_state)[0], reuse_ratio(samples, scratch_state),
+                     f"`retread train {option} --domain {domain} --seed {seed} --reuse {source} --residual --no-publish`"])
+    if not rows:
+        return []
+    return ["Residual reuse: the other domain's policy kept as it is, acting through this domain's view of the task, "
+            "and a new policy trained only to correct it (`--residual`; `retread/skills/residual.py`). Samples are the "
+            "correction's; the reused policy's own training is not counted, as above:", "",
+            *table(["option", "reused from", "seed", "samples, residual", "samples, from scratch", "residual / scratch",
+                    "command"], rows)]
 
 
 # a reuse run with other settings than its zoo entry's: runs/<domain>/<option>-from-<domain>-trial-<setting>-seed<seed>
@@ -488,8 +516,8 @@ def unfinished_section(library: Library) -> list[str]:
     rows = []
     for run, state in committed_checkpoints(library.domain.name).items():
         if (re.sub(r"-seed\d+$", "", Path(run).name) in names or state.get("converged_at") is not None
-                or REUSE_TRIAL.fullmatch(Path(run).name)):
-            continue  # published (its zoo entry says more), a baseline not published, or a reuse tried
+                or REUSE_TRIAL.fullmatch(Path(run).name) or RESIDUAL_RUN.fullmatch(Path(run).name)):
+            continue  # published (its zoo entry says more), a baseline not published, or a reuse tried (reuse's section)
         rows.append([f"`{run}`", f"{state['steps']:,}", curve(state["curve"]), pct(state["best_success"])])
     if not rows:
         return []

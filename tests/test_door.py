@@ -88,7 +88,7 @@ def constructed(*, latch=0.0, hinge=0.0, offset=(0.0, 0.0, 0.0), front=True, gri
     u, across, n = do.lever_axes(v)
     v["ee_pos"][:] = v["handle_pos"] + np.column_stack([u, across, n]) @ np.asarray(offset, dtype=np.float64)
     if front:
-        v["ee_quat"][:] = _mat2quat(np.column_stack([across, np.cross(-n, across), -n]))
+        v["ee_quat"][:] = _mat2quat(do.front_grasp_orientation(across, n))
     return f
 
 
@@ -220,6 +220,65 @@ def test_the_cup_scenes_policies_load_and_run_here(sim):
         assert np.isfinite(reward) and env.observation_space.contains(obs)
         if terminated or truncated:
             break
+
+
+# --- the cup's view of the door (residual reuse of the cup's reach) --------------------------------
+
+
+@pytest.mark.parametrize("option", OPTIONS)
+def test_the_lever_axes_read_from_the_observation_are_the_features(sim, option):
+    from retread.domains.kinova3.cup_view import observed_lever_axes
+
+    f = view(stage(sim, option, np.random.default_rng(30 + OPTIONS.index(option)), kind="probe"))
+    for observed, exact in zip(observed_lever_axes(sim.observation()), do.lever_axes(f)):
+        np.testing.assert_allclose(observed, exact[0] if exact.ndim > 1 else exact, atol=1e-5)
+
+
+def _in_front_grasp(sim, tilt=0.0):
+    """The observation of a hand at the grasp point in a front grasp, turned ``tilt`` rad about the lever's axis."""
+    from retread.domains.kinova3.constants import OBSERVATION
+    from retread.domains.kinova3.door_staging import front_grasp
+
+    stage(sim, "reach", np.random.default_rng(40))
+    point, mat = front_grasp(sim, tilt=(tilt, 0.0))
+    obs = sim.observation()
+    obs[OBSERVATION["ee_pos"]], obs[OBSERVATION["ee_quat"]] = point, _mat2quat(mat)
+    return obs, mat
+
+
+def test_the_cup_view_shows_a_front_grasp_as_a_top_down_hand_at_the_cup(sim):
+    from retread.domains.kinova3.constants import OBSERVATION
+    from retread.domains.kinova3.cup_view import CupView
+
+    cup_obs = np.zeros(sim.observation_space.shape, dtype=np.float32)
+    cup_obs[OBSERVATION["object"]] = (0.05, -0.1, 0.85)
+    cup_obs[OBSERVATION["joint_cos"]] = 1.0
+    obs, grasp = _in_front_grasp(sim)
+    seen, to_door = CupView(cup_obs, max_turn_deg=20.0)(obs)
+    np.testing.assert_allclose(seen[OBSERVATION["ee_pos"]], cup_obs[OBSERVATION["object"]], atol=1e-5)
+    np.testing.assert_allclose(seen[OBSERVATION["ee_to_object"]], 0.0, atol=1e-4)
+    np.testing.assert_allclose(seen[OBSERVATION["ee_quat"]], EE_DOWN_QUAT, atol=1e-5)
+    np.testing.assert_array_equal(seen[OBSERVATION["joint_cos"]], 1.0)  # the arm shown in the cup's posture
+    np.testing.assert_array_equal(seen[OBSERVATION["finger_pos"]], obs[OBSERVATION["finger_pos"]])  # the hand's own
+    # the cup's reach goes down onto a cup: through the view, into the door along the approach axis
+    action = to_door(np.array([0.0, 0.0, -0.5, 0.0, 0.0, 0.0, -1.0]))
+    np.testing.assert_allclose(action[:3], 0.5 * grasp[:, 2], atol=1e-6)
+    assert action[6] == -1.0
+
+
+def test_the_cup_view_shows_at_most_its_turn_and_holds_a_turning_hand_out(sim):
+    from retread.domains.kinova3.constants import OBSERVATION
+    from retread.domains.kinova3.cup_view import STANDOFF, CupView
+
+    cup_obs = np.zeros(sim.observation_space.shape, dtype=np.float32)
+    for tilt_deg, shown_deg in ((10.0, 10.0), (60.0, 20.0)):
+        obs, _ = _in_front_grasp(sim, tilt=np.radians(tilt_deg))
+        seen, _ = CupView(cup_obs, max_turn_deg=20.0)(obs)
+        shown = 2 * np.degrees(np.arccos(min(1.0, abs(float(seen[OBSERVATION["ee_quat"]] @ EE_DOWN_QUAT)))))
+        assert shown == pytest.approx(shown_deg, abs=0.1)
+        # a hand still turning is shown below the cup's centre, so the cup's reach holds it out of the door
+        held = STANDOFF * min(1.0, tilt_deg / 20.0)
+        np.testing.assert_allclose(seen[OBSERVATION["ee_pos"]], [0.0, 0.0, -held], atol=1e-5)
 
 
 # --- stagers -----------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from retread.composability.sets import OptionRecord
 from retread.defaults import DEFAULT_ESTIMATOR, DEFAULT_THRESHOLD
 from retread.domains import get_domain
 from retread.domains.base import Domain, OptionEnv
+from retread.domains.training import deployed_policy, entry_policy
 from retread.errors import RetreadError
 from retread.skills.checkpoint import check_spaces
 from retread.skills.option import Option, SB3Policy
@@ -93,8 +94,9 @@ class Library:
 
     def option(self, option: str, variant: str | None = None) -> Option:
         entry = self.entry(option, variant)
-        model = entry.model(observation_space=self._spaces[0], action_space=self._spaces[1])
-        return Option(self.domain.spec(option), SB3Policy(model), model.observation_space, model.action_space, entry.manifest)
+        policy = entry_policy(self.domain, entry, self._spaces)
+        return Option(self.domain.spec(option), policy, policy.model.observation_space, policy.model.action_space,
+                      entry.manifest)
 
     @cached_property
     def _spaces(self):
@@ -141,8 +143,9 @@ def load_option(domain: str, option: str, variant: str | None = None) -> ZooOpti
     if entry.option != option:
         raise RetreadError(f"{variant!r} is an adaptation of {entry.option}, not of {option}")
     model = entry.model()
-    return ZooOption(library.domain.spec(option), SB3Policy(model), model.observation_space, model.action_space,
-                     entry.manifest, domain=library.domain, entry=entry)
+    spaces = (model.observation_space, model.action_space)
+    return ZooOption(library.domain.spec(option), deployed_policy(library.domain, entry, SB3Policy(model), spaces),
+                     *spaces, entry.manifest, domain=library.domain, entry=entry)
 
 
 def _signature(path: Path, entry: ZooEntry) -> tuple:

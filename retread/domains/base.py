@@ -20,9 +20,10 @@ from typing import Any, Callable, Mapping, Sequence
 import gymnasium as gym
 import numpy as np
 
-from retread.errors import choose
+from retread.errors import RetreadError, choose
 from retread.skills.features import FeatureLayout
 from retread.skills.option import TERM_BONUS, OptionSpec
+from retread.skills.residual import View
 
 Stager = Callable[["Simulator", np.random.Generator], None]
 
@@ -376,6 +377,17 @@ class Domain(ABC):
         taken from one scene means the same in another.
         """
         return features["ee_pos"], features["ee_quat"]
+
+    def residual_view(self, source: "Domain", option: str) -> dict:
+        """The settings (JSON) of a view that shows this domain's ``option`` to ``source``'s policy of it, for residual
+        reuse (:mod:`retread.skills.residual`): kept with the run and its zoo entry, and turned into the view by
+        :meth:`make_view`. Default: no view, refused."""
+        raise RetreadError(f"{self.name} has no view of {option} for {source.name}'s policy; reuse that policy as it "
+                           "is (drop --residual)")
+
+    def make_view(self, settings: dict) -> tuple[View, np.ndarray]:
+        """(the view, the residual's scale per action dimension) from :meth:`residual_view`'s settings."""
+        raise RetreadError(f"{self.name} has no residual views")
 
     @property
     def zoo_dir(self) -> Path:

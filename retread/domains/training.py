@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import json
+from dataclasses import replace
 from pathlib import Path
 
 from retread.defaults import RUNS_DIR
 from retread.domains.base import BroadInit, Domain, Mixture, OptionTask, OwnOrigin, StartDistribution, StatePool
 from retread.errors import RetreadError, validated
 from retread.skills.config import TrainConfig, resolve
-from retread.skills.io import exclusive_dir
+from retread.skills.io import exclusive_dir, write_json_atomic
 from retread.skills.option import SB3Policy
+from retread.skills.residual import ResidualAction, ResidualEnv, ResidualPolicy
 from retread.skills.rollout import episodes_set, merge_sets, rollout, without_sources
 from retread.skills.samples import SampleSet
 from retread.skills.training import (PRACTISED_SEED_OFFSET, TrainingJob, TrainResult, probe_set, result_episodes, result_set_of,
@@ -81,6 +84,7 @@ def train_independent(
     publish_to_zoo: bool = True,
     force: bool = False,
     reuse: Domain | None = None,
+    residual: bool = False,
     progress: bool = True,
     log=print,
 ) -> tuple[TrainResult, ZooEntry | None]:
@@ -89,38 +93,89 @@ def train_independent(
     ``reuse``: another domain whose zoo entry of the same option the policy starts from (its
     ``finetune_kwargs`` apply), so a skill trained on one task is carried to another instead of trained anew;
     the two domains' observation and action spaces must match. Its first evaluation, at step 0, is the reused
-    policy as it is. Publishing refuses a run that did not converge or measures below the zoo's entry unless
-    ``force``.
+    policy as it is. ``residual``: the reused policy is kept as it is and acts through the domain's view
+    (:meth:`~retread.domains.base.Domain.residual_view`), and a new policy learns only its correction
+    (:mod:`retread.skills.residual`). Publishing refuses a run that did not converge or measures below the zoo's
+    entry unless ``force``.
     """
+    if residual and reuse is None:
+        raise RetreadError("a residual corrects a reused policy: name the domain it comes from with --reuse")
     config = option_config(domain, option, total_steps=steps, seed=seed)
     warm_start, parent = None, {}
     if reuse is not None:
         source = read_entry(locate_entry(reuse.zoo_dir, option, None, reuse.name))
-        warm_start = source.path / "model.zip"
         parent = {"reused_from": {"domain": reuse.name, "option": option, "model.zip": source.manifest["files"]["model.zip"]}}
-    name = option if reuse is None else f"{option}-from-{reuse.name}"
+        if not residual:
+            warm_start = source.path / "model.zip"
+    name = option if reuse is None else f"{option}-{'residual-' if residual else ''}from-{reuse.name}"
     run_dir = run_dir or default_run_dir(domain, name, config.seed)
+    job = independent_job(domain, option, config, warm_start)
+    if residual:
+        parent["residual"] = _residual_settings(domain, reuse, option, run_dir, resume)
+        job = residual_job(domain, job, parent, reuse, source)
     result = TrainResult.from_run(run_dir) if force else None  # publishing refused a finished run: --force takes it as it is
     if result is None or not (result.converged or result.steps >= config.total_steps):
-        result = train(independent_job(domain, option, config, warm_start), config, run_dir, resume=resume,
-                       progress=progress, log=log)
+        result = train(job, config, run_dir, resume=resume, progress=progress, log=log)
     entry = None
     if publish_to_zoo:
         command = f"retread train {option} --domain {domain.name} --seed {config.seed} --steps {config.total_steps}"
-        entry = publish(
-            run_dir,
-            domain.zoo_dir / option,
-            {"name": option, "kind": "independent", **parent,
-             "command": command + (f" --reuse {reuse.name}" if reuse is not None else "")},
-            force=force,
-        )
+        if reuse is not None:
+            command += f" --reuse {reuse.name}" + (" --residual" if residual else "")
+        entry = publish(run_dir, domain.zoo_dir / option,
+                        {"name": option, "kind": "independent", **parent, "command": command}, force=force)
     return result, entry
 
 
-def entry_policy(domain: Domain, entry: ZooEntry) -> SB3Policy:
-    """The entry's policy, its checkpoint checked against the domain's observation and action spaces."""
-    observation_space, action_space = domain.spaces()
-    return SB3Policy(entry.model(observation_space=observation_space, action_space=action_space))
+RESIDUAL_SETTINGS = "residual.json"  # a residual run's view settings, beside its checkpoint
+
+
+def _residual_settings(domain: Domain, reuse: Domain, option: str, run_dir: Path, resume: bool) -> dict:
+    """The view's settings a residual run trains with, kept in its run folder so that a resume uses the same."""
+    path = Path(run_dir) / RESIDUAL_SETTINGS
+    if resume and path.exists():
+        return json.loads(path.read_text())
+    settings = domain.residual_view(reuse, option)
+    Path(run_dir).mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, settings)
+    return settings
+
+
+def residual_job(domain: Domain, job: TrainingJob, manifest: dict, source: Domain, base: ZooEntry) -> TrainingJob:
+    """``job`` with its envs acting through ``source``'s zoo entry ``base`` (``manifest``: reused_from, residual)."""
+    action = _residual_action(domain, manifest, source, base, None)
+    make_env = job.make_env
+    return replace(job, make_env=lambda purpose: ResidualEnv(make_env(purpose), action))
+
+
+def _residual_action(domain: Domain, manifest: dict, source: Domain, base: ZooEntry, spaces: tuple | None
+                     ) -> ResidualAction:
+    reused = manifest["reused_from"]
+    if base.manifest["files"]["model.zip"] != reused["model.zip"]:
+        raise RetreadError(f"this residual corrects {source.name}'s {reused['option']} as it was when trained, and "
+                           f"{base.path} has changed since; train it again with `{manifest.get('command', 'retread train')}`")
+    view, scale = domain.make_view(manifest["residual"])
+    return ResidualAction(entry_policy(source, base, spaces), view, scale)
+
+
+def entry_policy(domain: Domain, entry: ZooEntry, spaces: tuple | None = None) -> SB3Policy | ResidualPolicy:
+    """The entry's policy, its checkpoint checked against ``spaces`` (observation, action; default: the domain's,
+    which builds a simulator); a residual entry's acts through the policy it corrects."""
+    spaces = spaces or domain.spaces()
+    return deployed_policy(domain, entry, SB3Policy(entry.model(observation_space=spaces[0], action_space=spaces[1])),
+                           spaces)
+
+
+def deployed_policy(domain: Domain, entry: ZooEntry, policy: SB3Policy, spaces: tuple) -> SB3Policy | ResidualPolicy:
+    """``policy`` (the entry's trained model) as a plan runs it: a residual entry's acts through the policy it
+    corrects, that one loaded from its own zoo and checked against ``spaces`` too."""
+    if "residual" not in entry.manifest:
+        return policy
+    from retread.domains import get_domain
+
+    reused = entry.manifest["reused_from"]
+    source = get_domain(reused["domain"])
+    base = read_entry(locate_entry(source.zoo_dir, reused["option"], None, source.name))
+    return ResidualPolicy(_residual_action(domain, entry.manifest, source, base, spaces), policy)
 
 
 @validated(unchecked=("domain",))

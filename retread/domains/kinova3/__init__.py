@@ -149,6 +149,14 @@ class Kinova3Domain(_Kinova3Scene):
         return ee - cup, quat
 
 
+#: per OSC action dimension, how far a residual corrects the cup's reach at the lever: 1 cm per step of position
+#: (the cup's reach brings the hand there; it stops ~1.4 cm along the lever, at TERM's edge), the whole rotation
+#: (it never learnt to turn the hand), none of the gripper (it opens the hand already)
+RESIDUAL_SCALE = (0.2, 0.2, 0.2, 1.0, 1.0, 1.0, 0.0)
+#: the most of the turn to the lever the cup's reach is shown (CupView): tilts it was trained from
+CUP_VIEW_MAX_TURN_DEG = 20.0
+
+
 class Kinova3DoorDomain(_Kinova3Scene):
     """Kinova Gen3 arm before robosuite's latched door; reach -> grasp -> turn -> pull.
 
@@ -177,6 +185,20 @@ class Kinova3DoorDomain(_Kinova3Scene):
             *hand_embedding(features, "handle_pos"), np.atleast_1d(features["latch"]),
             np.atleast_1d(features["hinge"]), np.atleast_1d(features["door_yaw"]),
         ])  # fmt: skip
+
+    def residual_view(self, source: Domain, option: str) -> dict:
+        """The cup scene's reach sees the lever through :class:`~.cup_view.CupView`."""
+        if not (source.name == "kinova3" and option == "reach"):
+            return super().residual_view(source, option)
+        from retread.domains.kinova3.cup_view import typical_cup_observation
+
+        return {"view": "cup", "source": source.name, "max_turn_deg": CUP_VIEW_MAX_TURN_DEG,
+                "cup_observation": typical_cup_observation(source).tolist(), "scale": list(RESIDUAL_SCALE)}
+
+    def make_view(self, settings: dict):
+        from retread.domains.kinova3.cup_view import CupView
+
+        return CupView(settings["cup_observation"], settings["max_turn_deg"]), np.asarray(settings["scale"])
 
     def start_pose(self, option: str, features) -> tuple[np.ndarray, np.ndarray]:
         """reach: the absolute hand pose (as the paper); grasp, turn, pull: the hand relative to the lever."""

@@ -52,6 +52,16 @@ FINGER_CLOSED_Q = 0.52
 EE_DOWN_MAT = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 EE_DOWN_QUAT = np.array([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0])  # (w, x, y, z)
 
+#: relative vectors in the observation are in decimetres (metres x 10)
+REL_SCALE = 10.0
+#: the observation's parts, in the order every scene's simulator concatenates them (Kinova3Base)
+OBSERVATION = {
+    "joint_sin": slice(0, 7), "joint_cos": slice(7, 14), "joint_vel": slice(14, 21), "ee_pos": slice(21, 24),
+    "ee_quat": slice(24, 28), "finger_pos": slice(28, 34), "finger_vel": slice(34, 40), "table": slice(40, 43),
+    "target": slice(43, 46), "object": slice(46, 49), "contents": slice(49, 50), "ee_to_object": slice(50, 53),
+    "object_to_target": slice(53, 56), "object_up": slice(56, 59),
+}
+
 # --- option thresholds -----------------------------------------------------
 
 GRIPPER_OPEN = 0.85  # opening above this counts as open (a held cup leaves it near 0.5)

@@ -97,6 +97,12 @@ def ee_axes(f: FeatureView) -> tuple[np.ndarray, np.ndarray]:
     return closing, approach
 
 
+def front_grasp_orientation(v: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """The grip site's orientation (columns: site x, y, z) in a front grasp of a lever with height axis ``v`` in a
+    door with outward normal ``n``: closing axis along ``v``, approach axis into the door."""
+    return np.column_stack([v, np.cross(-n, v), -n])
+
+
 def hand_in_lever_frame(f: FeatureView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The grip site relative to the grasp point: (along the lever, across it, out of the door)."""
     u, v, n = lever_axes(f)

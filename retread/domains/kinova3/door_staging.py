@@ -23,7 +23,7 @@ from retread.domains.kinova3.constants import (
     NEAR_ALONG,
     NEAR_DEPTH,
 )
-from retread.domains.kinova3.door_options import LAYOUT, SPECS, lever_axes
+from retread.domains.kinova3.door_options import LAYOUT, SPECS, front_grasp_orientation, lever_axes
 from retread.domains.kinova3.door_simulator import Kinova3DoorSimulator
 from retread.domains.kinova3.staging import (
     CALIBRATION_STEPS,
@@ -55,7 +55,7 @@ def front_grasp(sim: Kinova3DoorSimulator, offset=(0.0, 0.0, 0.0), tilt: tuple[f
     """
     point, frame = lever_frame(sim)
     u, v, n = frame.T
-    mat = np.column_stack([v, np.cross(-n, v), -n])  # site x = v, site z = -n
+    mat = front_grasp_orientation(v, n)
     if roll:
         mat = rot_axis(-n, roll) @ mat
     if tilt[0]:

@@ -32,6 +32,7 @@ from retread.domains.base import Simulator
 from retread.domains.kinova3 import _quiet  # noqa: F401  (before robosuite)
 from retread.domains.kinova3.constants import (
     CUP_CONTENTS,
+    REL_SCALE,
     EE_DOWN_QUAT,
     FINGER_CLOSED_Q,
     FINGER_OPEN_Q,
@@ -52,8 +53,6 @@ _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # time, qpos, qvel, act, warmst
 _OTHER, _ARM, _GRIPPER, _OBJECT, _TABLE = 0, 1, 2, 3, 4  # _OBJECT: what the fingers may hold
 
 _BLAS_LIMITED = False
-#: relative vectors in the observation are in decimetres (metres x 10)
-REL_SCALE = 10.0
 
 
 def limit_blas_threads() -> None:

@@ -1,0 +1,133 @@
+"""The door scene as the cup scene's reach sees it: the view that lets the cup's reach serve the lever
+(residual reuse, :mod:`retread.skills.residual`).
+
+The cup's reach brings a top-down open hand to the cup's centre. Rotate the world about the lever's grasp point
+so that a front grasp of the lever looks top-down, and move that point to where a typical cup stands: the hand's
+pose relative to a front grasp is then the hand's pose relative to a cup, and the cup's reach steers the hand to
+the lever. Its actions are rotated back. What the door has and the cup scene has not is shown as the cup scene's:
+the arm's joint angles as the home posture's (a hand facing the door has no cup-scene counterpart, and the
+cup's reach, shown them, stops 4-7 cm short), the target, cup, contents and cup axis as a typical cup's.
+
+The cup's reach never learnt to turn the hand (it starts and ends top-down), so the view shows it at most
+``max_turn_deg`` of the turn still to go -- inside what it was trained on -- and the residual learns the rest;
+until the turn is that close, the hand is held out of the door. Measured with a scripted turn in place of the
+residual, the cup's reach through this view brought the hand to the lever's TERM in 9/10 episodes from the door
+reach's origin (10/10 without the hold). Without the hold, a residual still learning to turn drove the hand into
+the lever: collisions ended 6 of 8 episodes after 30k steps of training.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from retread.domains.kinova3.constants import EE_DOWN_MAT, EE_DOWN_QUAT, LEVER_OUT, LEVER_RADIUS, OBSERVATION, REL_SCALE
+from retread.domains.kinova3.door_options import front_grasp_orientation
+
+#: how far out of the door the hand is held while it has a whole ``max_turn`` or more still to turn. With the
+#: scripted turn: held 8 cm out (the scripted reach's stand-off), the cup's reach then came straight in and stopped
+#: 2.8 cm short of the lever in 10/10 episodes (it steers in on the hand's momentum); held 3 cm out, 9/10 reached TERM
+STANDOFF = 0.03
+_SHOWN_AS_CUP = ("joint_sin", "joint_cos", "table", "target", "object", "contents", "object_to_target", "object_up")
+
+
+def observed_lever_axes(observation: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u along the lever, v across it, n out of the door) from a door observation: its object is the grasp point,
+    its target the lever's pivot, its object axis v; the grasp point sits LEVER_RADIUS along u and LEVER_OUT
+    along n from the pivot."""
+    v = observation[OBSERVATION["object_up"]].astype(np.float64)
+    d = (observation[OBSERVATION["object"]] - observation[OBSERVATION["target"]]).astype(np.float64)
+    p = np.cross(v, d)  # = LEVER_OUT u - LEVER_RADIUS n, as d = LEVER_RADIUS u + LEVER_OUT n and v = n x u
+    u, n = LEVER_RADIUS * d + LEVER_OUT * p, LEVER_OUT * d - LEVER_RADIUS * p
+    return u / np.linalg.norm(u), v, n / np.linalg.norm(n)
+
+
+def _rotation_vector(r: np.ndarray) -> np.ndarray:
+    """The rotation vector of the rotation matrix ``r``."""
+    import mujoco
+
+    q, w = np.empty(4), np.empty(3)
+    mujoco.mju_mat2Quat(q, r.reshape(9))
+    mujoco.mju_quat2Vel(w, q, 1.0)
+    return w
+
+
+def _rotation_matrix(w: np.ndarray) -> np.ndarray:
+    angle = float(np.linalg.norm(w))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = w / angle
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * K @ K
+
+
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    import mujoco
+
+    m = np.empty(9)
+    mujoco.mju_quat2Mat(m, np.asarray(q, dtype=np.float64))
+    return m.reshape(3, 3)
+
+
+def _matrix_quat(m: np.ndarray) -> np.ndarray:
+    import mujoco
+
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, m.reshape(9))
+    return -q if q @ EE_DOWN_QUAT < 0 else q  # the hemisphere the simulator reports in
+
+
+class CupView:
+    """The door observation as a cup-scene one, and the cup's action back in the door (see the module).
+
+    ``cup_observation``: a typical cup-scene observation at reach's origin (:func:`typical_cup_observation`),
+    whose scene parts and joint angles the view shows.
+    """
+
+    def __init__(self, cup_observation, max_turn_deg: float):
+        self.cup = np.asarray(cup_observation, dtype=np.float32)
+        self.max_turn = np.radians(max_turn_deg)
+
+    def front_grasp(self, observation: np.ndarray, hand: np.ndarray) -> tuple[np.ndarray, float]:
+        """(the grip site's orientation in the front grasp nearer ``hand`` -- approach axis (site z) into the door,
+        closing axis (site x) along the lever's height, either way up -- at most ``max_turn`` from ``hand``; the
+        angle, rad, of the whole turn to it)."""
+        _, v, n = observed_lever_axes(observation)
+        grasps = [front_grasp_orientation(s * v, n) for s in (1.0, -1.0)]
+        turns = [_rotation_vector(g @ hand.T) for g in grasps]
+        turn = min(turns, key=np.linalg.norm)
+        angle = float(np.linalg.norm(turn))
+        return _rotation_matrix(turn * min(1.0, self.max_turn / angle) if angle > 0 else turn) @ hand, angle
+
+    def __call__(self, observation: np.ndarray):
+        hand = _quat_matrix(observation[OBSERVATION["ee_quat"]])
+        grasp, turn_left = self.front_grasp(observation, hand)
+        to_cup = EE_DOWN_MAT @ grasp.T  # a front grasp to the cup's top-down hand
+        seen = np.array(observation, dtype=np.float32, copy=True)
+        for part in _SHOWN_AS_CUP:
+            seen[OBSERVATION[part]] = self.cup[OBSERVATION[part]]
+        cup = self.cup[OBSERVATION["object"]].astype(np.float64)
+        # while the hand is still turning, it is shown lower than it is, so the cup's reach holds it out of the door
+        # (a hand going in before it has turned sweeps the lever and the panel)
+        standoff = STANDOFF * min(1.0, turn_left / self.max_turn)
+        ee = to_cup @ (observation[OBSERVATION["ee_pos"]] - observation[OBSERVATION["object"]]) + cup
+        ee[2] -= standoff
+        seen[OBSERVATION["ee_pos"]] = ee
+        seen[OBSERVATION["ee_quat"]] = _matrix_quat(to_cup @ hand)
+        seen[OBSERVATION["ee_to_object"]] = REL_SCALE * (ee - cup)
+
+        def to_door(action: np.ndarray) -> np.ndarray:
+            action = np.array(action, dtype=np.float64, copy=True)
+            action[0:3] = to_cup.T @ action[0:3]  # OSC's translation and rotation, both world-frame vectors
+            action[3:6] = to_cup.T @ action[3:6]
+            return np.clip(action, -1.0, 1.0)
+
+        return seen, to_door
+
+
+def typical_cup_observation(cup_domain, option: str = "reach", episodes: int = 20, seed: int = 0) -> np.ndarray:
+    """The mean observation at ``option``'s origin in the cup scene, over ``episodes`` resets."""
+    env = cup_domain.make_env(option)
+    try:
+        return np.mean([env.reset(seed=seed + i)[0] for i in range(episodes)], axis=0)
+    finally:
+        env.close()

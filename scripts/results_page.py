@@ -502,11 +502,12 @@ REUSE_TRIAL = re.compile(r"[a-z]+-from-.+-trial-.+-seed\d+")
 
 def run_names(manifest: dict) -> tuple[str, ...]:
     """The names the run folder of a zoo entry may have: an adaptation's long name or its id; an independent
-    option's name, or ``<option>-from-<domain>`` if it was reused from another domain (its run from scratch is
-    another run)."""
+    option's name, or ``<option>-[residual-]from-<domain>`` if it was reused from another domain (its run from
+    scratch is another run)."""
     reused = manifest.get("reused_from")
     if manifest.get("kind") == "independent":
-        return (f"{manifest['option']}-from-{reused['domain']}",) if reused else (manifest["option"],)
+        how = "residual-from" if "residual" in manifest else "from"
+        return (f"{manifest['option']}-{how}-{reused['domain']}",) if reused else (manifest["option"],)
     return manifest["name"], manifest.get("id") or short_id(manifest["name"])
 
 

@@ -266,9 +266,9 @@ def test_the_cup_view_shows_a_front_grasp_as_a_top_down_hand_at_the_cup(sim):
     assert action[6] == -1.0
 
 
-def test_the_cup_view_shows_at_most_its_turn_and_holds_a_turning_hand_out(sim):
+def test_the_cup_view_shows_at_most_its_turn(sim):
     from retread.domains.kinova3.constants import OBSERVATION
-    from retread.domains.kinova3.cup_view import STANDOFF, CupView
+    from retread.domains.kinova3.cup_view import CupView
 
     cup_obs = np.zeros(sim.observation_space.shape, dtype=np.float32)
     for tilt_deg, shown_deg in ((10.0, 10.0), (60.0, 20.0)):
@@ -276,9 +276,7 @@ def test_the_cup_view_shows_at_most_its_turn_and_holds_a_turning_hand_out(sim):
         seen, _ = CupView(cup_obs, max_turn_deg=20.0)(obs)
         shown = 2 * np.degrees(np.arccos(min(1.0, abs(float(seen[OBSERVATION["ee_quat"]] @ EE_DOWN_QUAT)))))
         assert shown == pytest.approx(shown_deg, abs=0.1)
-        # a hand still turning is shown below the cup's centre, so the cup's reach holds it out of the door
-        held = STANDOFF * min(1.0, tilt_deg / 20.0)
-        np.testing.assert_allclose(seen[OBSERVATION["ee_pos"]], [0.0, 0.0, -held], atol=1e-5)
+        np.testing.assert_allclose(seen[OBSERVATION["ee_pos"]], 0.0, atol=1e-5)  # the hand is at the grasp point
 
 
 # --- stagers -----------------------------------------------------------------------------------

@@ -9,11 +9,10 @@ the arm's joint angles as the home posture's (a hand facing the door has no cup-
 cup's reach, shown them, stops 4-7 cm short), the target, cup, contents and cup axis as a typical cup's.
 
 The cup's reach never learnt to turn the hand (it starts and ends top-down), so the view shows it at most
-``max_turn_deg`` of the turn still to go -- inside what it was trained on -- and the residual learns the rest;
-until the turn is that close, the hand is held out of the door. Measured with a scripted turn in place of the
-residual, the cup's reach through this view brought the hand to the lever's TERM in 9/10 episodes from the door
-reach's origin (10/10 without the hold). Without the hold, a residual still learning to turn drove the hand into
-the lever: collisions ended 6 of 8 episodes after 30k steps of training.
+``max_turn_deg`` of the turn still to go -- inside what it was trained on -- and the residual learns the rest.
+Measured with a scripted turn in place of the residual: the cup's reach through this view brought the hand to the
+lever's TERM in 10/10 episodes from the door reach's origin. (Holding a hand still turning out of the door, 3 cm,
+shown lower than it is, left both training seeds at 0 % after 30k steps, stopped short of the lever.)
 """
 
 from __future__ import annotations
@@ -23,10 +22,6 @@ import numpy as np
 from retread.domains.kinova3.constants import EE_DOWN_MAT, EE_DOWN_QUAT, LEVER_OUT, LEVER_RADIUS, OBSERVATION, REL_SCALE
 from retread.domains.kinova3.door_options import front_grasp_orientation
 
-#: how far out of the door the hand is held while it has a whole ``max_turn`` or more still to turn. With the
-#: scripted turn: held 8 cm out (the scripted reach's stand-off), the cup's reach then came straight in and stopped
-#: 2.8 cm short of the lever in 10/10 episodes (it steers in on the hand's momentum); held 3 cm out, 9/10 reached TERM
-STANDOFF = 0.03
 _SHOWN_AS_CUP = ("joint_sin", "joint_cos", "table", "target", "object", "contents", "object_to_target", "object_up")
 
 
@@ -87,30 +82,24 @@ class CupView:
         self.cup = np.asarray(cup_observation, dtype=np.float32)
         self.max_turn = np.radians(max_turn_deg)
 
-    def front_grasp(self, observation: np.ndarray, hand: np.ndarray) -> tuple[np.ndarray, float]:
-        """(the grip site's orientation in the front grasp nearer ``hand`` -- approach axis (site z) into the door,
-        closing axis (site x) along the lever's height, either way up -- at most ``max_turn`` from ``hand``; the
-        angle, rad, of the whole turn to it)."""
+    def front_grasp(self, observation: np.ndarray, hand: np.ndarray) -> np.ndarray:
+        """The grip site's orientation in the front grasp nearer ``hand`` (approach axis, site z, into the door;
+        closing axis, site x, along the lever's height; either way up), at most ``max_turn`` from ``hand``."""
         _, v, n = observed_lever_axes(observation)
         grasps = [front_grasp_orientation(s * v, n) for s in (1.0, -1.0)]
         turns = [_rotation_vector(g @ hand.T) for g in grasps]
         turn = min(turns, key=np.linalg.norm)
         angle = float(np.linalg.norm(turn))
-        return _rotation_matrix(turn * min(1.0, self.max_turn / angle) if angle > 0 else turn) @ hand, angle
+        return _rotation_matrix(turn * min(1.0, self.max_turn / angle) if angle > 0 else turn) @ hand
 
     def __call__(self, observation: np.ndarray):
         hand = _quat_matrix(observation[OBSERVATION["ee_quat"]])
-        grasp, turn_left = self.front_grasp(observation, hand)
-        to_cup = EE_DOWN_MAT @ grasp.T  # a front grasp to the cup's top-down hand
+        to_cup = EE_DOWN_MAT @ self.front_grasp(observation, hand).T  # a front grasp to the cup's top-down hand
         seen = np.array(observation, dtype=np.float32, copy=True)
         for part in _SHOWN_AS_CUP:
             seen[OBSERVATION[part]] = self.cup[OBSERVATION[part]]
         cup = self.cup[OBSERVATION["object"]].astype(np.float64)
-        # while the hand is still turning, it is shown lower than it is, so the cup's reach holds it out of the door
-        # (a hand going in before it has turned sweeps the lever and the panel)
-        standoff = STANDOFF * min(1.0, turn_left / self.max_turn)
         ee = to_cup @ (observation[OBSERVATION["ee_pos"]] - observation[OBSERVATION["object"]]) + cup
-        ee[2] -= standoff
         seen[OBSERVATION["ee_pos"]] = ee
         seen[OBSERVATION["ee_quat"]] = _matrix_quat(to_cup @ hand)
         seen[OBSERVATION["ee_to_object"]] = REL_SCALE * (ee - cup)

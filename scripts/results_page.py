@@ -486,6 +486,7 @@ def residual_rows(domain: str, checkpoints: dict[str, dict]) -> list[str]:
         cell, samples = samples_to_converge(state)
         scratch_state = checkpoints.get(f"runs/{domain}/{option}-seed{seed}")
         rows.append([option, source, seed, cell, samples_to_converge(scratch_state)[0], reuse_ratio(samples, scratch_state),
+                     curve(state["curve"]),
                      f"`retread train {option} --domain {domain} --seed {seed} --reuse {source} --residual --no-publish`"])
     if not rows:
         return []
@@ -493,7 +494,7 @@ def residual_rows(domain: str, checkpoints: dict[str, dict]) -> list[str]:
             "and a new policy trained only to correct it (`--residual`; `retread/skills/residual.py`). Samples are the "
             "correction's; the reused policy's own training is not counted, as above:", "",
             *table(["option", "reused from", "seed", "samples, residual", "samples, from scratch", "residual / scratch",
-                    "command"], rows)]
+                    "eval success at each check", "command"], rows)]
 
 
 # a reuse run with other settings than its zoo entry's: runs/<domain>/<option>-from-<domain>-trial-<setting>-seed<seed>

@@ -46,13 +46,12 @@ def _rotation_vector(r: np.ndarray) -> np.ndarray:
     return w
 
 
-def _rotation_matrix(w: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(w))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = w / angle
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * K @ K
+def _rotation_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    import mujoco
+
+    q = np.empty(4)
+    mujoco.mju_axisAngle2Quat(q, axis, angle)
+    return _quat_matrix(q)
 
 
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
@@ -90,7 +89,9 @@ class CupView:
         turns = [_rotation_vector(g @ hand.T) for g in grasps]
         turn = min(turns, key=np.linalg.norm)
         angle = float(np.linalg.norm(turn))
-        return _rotation_matrix(turn * min(1.0, self.max_turn / angle) if angle > 0 else turn) @ hand
+        if angle < 1e-12:
+            return hand
+        return _rotation_matrix(turn / angle, min(angle, self.max_turn)) @ hand
 
     def __call__(self, observation: np.ndarray):
         hand = _quat_matrix(observation[OBSERVATION["ee_quat"]])

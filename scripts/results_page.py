@@ -423,6 +423,7 @@ def reuse_section(library: Library) -> list[str]:
     runs on other training seeds, where both are committed."""
     checkpoints = committed_checkpoints(library.domain.name)
     rows, totals, other_seeds = [], [0, 0], []  # totals: reused, from scratch, over the options whose scratch run converged
+    by_seed = {}  # (option, seed) -> (samples reused, from scratch), where both converged
     for entry in library.entries():
         m = entry.manifest
         if "reused_from" not in m:
@@ -431,6 +432,7 @@ def reuse_section(library: Library) -> list[str]:
         runs = f"runs/{library.domain.name}/{m['option']}"
         state = checkpoints.get(f"{runs}-seed{m['seed']}")
         scratch, converged_at = samples_to_converge(state)
+        by_seed[m["option"], m["seed"]] = (reused, converged_at)
         if converged_at is not None:
             totals = [totals[0] + reused, totals[1] + converged_at]
         as_it_came = pct(m["curve"][0][1]) if m["curve"] and m["curve"][0][0] == 0 else "-"
@@ -443,9 +445,10 @@ def reuse_section(library: Library) -> list[str]:
                 continue
             reused_cell, reused_samples = samples_to_converge(reuse_state)
             scratch_state = checkpoints.get(f"{runs}-seed{seed[1]}")
+            by_seed[m["option"], int(seed[1])] = (reused_samples, samples_to_converge(scratch_state)[1])
             other_seeds.append([m["option"], seed[1], reused_cell, samples_to_converge(scratch_state)[0],
                                 reuse_ratio(reused_samples, scratch_state)])
-    residuals = residual_rows(library.domain.name, checkpoints)
+    residuals = residual_rows(library.domain.name, checkpoints, by_seed)
     if not rows:
         return residuals
     if len(rows) > 1 and all(row[5][0].isdigit() for row in rows):
@@ -474,10 +477,11 @@ def reuse_section(library: Library) -> list[str]:
 RESIDUAL_RUN = re.compile(r"([a-z]+)-residual-from-(.+)-seed(\d+)")
 
 
-def residual_rows(domain: str, checkpoints: dict[str, dict]) -> list[str]:
+def residual_rows(domain: str, checkpoints: dict[str, dict], reused: dict[tuple[str, int], tuple]) -> list[str]:
     """Residual reuse runs (``--reuse DOMAIN --residual``), each against the same option trained here from scratch
-    on the same seed."""
-    rows = []
+    on the same seed; then, per seed, with the options reused whole beside it (``reused``: (option, seed) ->
+    (samples reused, from scratch), either None where that run is missing or did not converge)."""
+    rows, together = [], []
     for run, state in checkpoints.items():
         match = RESIDUAL_RUN.fullmatch(Path(run).name)
         if match is None:
@@ -488,13 +492,23 @@ def residual_rows(domain: str, checkpoints: dict[str, dict]) -> list[str]:
         rows.append([option, source, seed, cell, samples_to_converge(scratch_state)[0], reuse_ratio(samples, scratch_state),
                      curve(state["curve"]),
                      f"`retread train {option} --domain {domain} --seed {seed} --reuse {source} --residual --no-publish`"])
+        others = {o: pair for (o, s), pair in reused.items() if s == int(seed) and o != option}
+        parts = [(samples, samples_to_converge(scratch_state)[1]), *others.values()]
+        if others and all(None not in pair for pair in parts):
+            together.append((" + ".join([f"{option} (residual)", *others]), seed, *(sum(p[i] for p in parts) for i in (0, 1))))
+    if len(together) > 1:
+        together.append(("every seed above", "", *(sum(row[i] for row in together) for i in (2, 3))))
+    together = [[name, seed, f"{a:,}", f"{b:,}", f"{a / b:.2f}"] for name, seed, a, b in together]
     if not rows:
         return []
     return ["Residual reuse: the other domain's policy kept as it is, acting through this domain's view of the task, "
             "and a new policy trained only to correct it (`--residual`; `retread/skills/residual.py`). Samples are the "
             "correction's; the reused policy's own training is not counted, as above:", "",
             *table(["option", "reused from", "seed", "samples, residual", "samples, from scratch", "residual / scratch",
-                    "eval success at each check", "command"], rows)]
+                    "eval success at each check", "command"], rows),
+            *(["With the options reused whole on the same seed (above):", "",
+               *table(["options", "seed", "samples, reused", "samples, from scratch", "reused / scratch"], together)]
+              if together else [])]
 
 
 # a reuse run with other settings than its zoo entry's: runs/<domain>/<option>-from-<domain>-trial-<setting>-seed<seed>

@@ -279,6 +279,38 @@ def test_the_cup_view_shows_at_most_its_turn(sim):
         np.testing.assert_allclose(seen[OBSERVATION["ee_pos"]], 0.0, atol=1e-5)  # the hand is at the grasp point
 
 
+def test_a_residual_entry_runs_the_cups_reach_through_the_view(sim):
+    from retread.adaptation.library import Library
+    from retread.domains.training import deployed_policy
+    from retread.skills.residual import ResidualPolicy
+    from retread.skills.zoo import ZooEntry
+
+    cup = Library.of("kinova3")
+    if not cup.has("reach"):
+        pytest.skip("needs the shipped reach: retread train reach --domain kinova3")
+
+    class Still:  # a residual that corrects nothing: the policy is the cup's reach seen through the view
+        model = None
+
+        def __call__(self, observation):
+            return np.zeros(7)
+
+    cup_obs = np.zeros(sim.observation_space.shape, dtype=np.float32)
+    manifest = {"residual": {"cup_observation": cup_obs.tolist(), "max_turn_deg": 20.0, "scale": [1.0] * 7},
+                "reused_from": {"domain": "kinova3", "option": "reach",
+                                "model.zip": cup.entry("reach").manifest["files"]["model.zip"]}}
+    spaces = (sim.observation_space, sim.action_space)
+    policy = deployed_policy(DOMAIN, ZooEntry(DOMAIN.zoo_dir / "reach", manifest), Still(), spaces)
+    assert isinstance(policy, ResidualPolicy)
+    env = DOMAIN.make_env("reach", sim=sim)
+    obs, _ = env.reset(seed=5)
+    seen, to_door = policy.action.view(obs)
+    np.testing.assert_allclose(policy(obs), to_door(policy.action.base(seen)))
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        assert np.isfinite(reward) and env.observation_space.contains(obs)
+
+
 # --- stagers -----------------------------------------------------------------------------------
 
 

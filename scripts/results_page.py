@@ -423,7 +423,7 @@ def reuse_section(library: Library) -> list[str]:
     runs on other training seeds, where both are committed."""
     checkpoints = committed_checkpoints(library.domain.name)
     rows, totals, other_seeds = [], [0, 0], []  # totals: reused, from scratch, over the options whose scratch run converged
-    by_seed = {}  # (option, seed) -> (samples reused, from scratch), where both converged
+    by_seed = {}  # (option, seed) -> (samples reused, from scratch), None where a run is missing or did not converge
     for entry in library.entries():
         m = entry.manifest
         if "reused_from" not in m:

@@ -203,6 +203,15 @@ def test_observation_is_the_cup_scenes_layout_with_the_lever_as_the_cup(sim):
     np.testing.assert_allclose(obs[-3:], sim.d.xmat[sim.latch_body].reshape(3, 3)[:, 2], atol=1e-6)  # the cup's up-axis slot
     assert obs[-10] == pytest.approx(f["hinge"], abs=1e-6)  # the cup context's slot
     assert (sim.observation_space, sim.action_space) == get_domain("kinova3").spaces()
+    # the named parts (OBSERVATION) tile the observation in order
+    from retread.domains.kinova3.constants import OBSERVATION
+
+    parts = list(OBSERVATION.values())
+    assert parts[0].start == 0 and parts[-1].stop == obs.shape[0]
+    assert all(a.stop == b.start for a, b in zip(parts, parts[1:]))
+    np.testing.assert_allclose(obs[OBSERVATION["ee_pos"]], f["ee_pos"], atol=1e-6)
+    np.testing.assert_allclose(obs[OBSERVATION["object"]], f["handle_pos"], atol=1e-6)
+    np.testing.assert_allclose(obs[OBSERVATION["target"]], pivot, atol=1e-6)
 
 
 def test_the_cup_scenes_policies_load_and_run_here(sim):

@@ -32,11 +32,11 @@ from retread.domains.base import Simulator
 from retread.domains.kinova3 import _quiet  # noqa: F401  (before robosuite)
 from retread.domains.kinova3.constants import (
     CUP_CONTENTS,
-    REL_SCALE,
     EE_DOWN_QUAT,
     FINGER_CLOSED_Q,
     FINGER_OPEN_Q,
     OFF_TABLE_MARGIN,
+    REL_SCALE,
     TABLE_HALF_X,
     TABLE_HALF_Y,
     TIPPED_DEG,

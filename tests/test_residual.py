@@ -94,3 +94,17 @@ def test_a_residual_entry_refuses_a_reused_policy_that_changed_since():
                 "command": "retread train reach --domain kinova3-door --reuse kinova3 --residual"}
     with pytest.raises(RetreadError, match="has changed since.*--residual"):
         deployed_policy(door, ZooEntry(door.zoo_dir / "reach", manifest), policy=None, spaces=None)
+
+
+def test_a_run_keeps_the_view_settings_it_started_with(tmp_path):
+    from retread.domains.training import residual_settings
+
+    class Door:
+        calls = 0
+
+        def residual_view(self, source, option):
+            Door.calls += 1
+            return {"drawn": Door.calls}
+
+    first = residual_settings(Door(), None, "reach", tmp_path)
+    assert residual_settings(Door(), None, "reach", tmp_path) == first == {"drawn": 1}  # not drawn again

@@ -111,7 +111,7 @@ def train_independent(
     run_dir = run_dir or default_run_dir(domain, name, config.seed)
     job = independent_job(domain, option, config, warm_start)
     if residual:
-        parent["residual"] = _residual_settings(domain, reuse, option, run_dir, resume)
+        parent["residual"] = residual_settings(domain, reuse, option, run_dir)
         job = residual_job(domain, job, parent, reuse, source)
     result = TrainResult.from_run(run_dir) if force else None  # publishing refused a finished run: --force takes it as it is
     if result is None or not (result.converged or result.steps >= config.total_steps):
@@ -129,10 +129,11 @@ def train_independent(
 RESIDUAL_SETTINGS = "residual.json"  # a residual run's view settings, beside its checkpoint
 
 
-def _residual_settings(domain: Domain, reuse: Domain, option: str, run_dir: Path, resume: bool) -> dict:
-    """The view's settings a residual run trains with, kept in its run folder so that a resume uses the same."""
+def residual_settings(domain: Domain, reuse: Domain, option: str, run_dir: Path) -> dict:
+    """The view's settings a residual run trains with, kept in its run folder: a resume uses the same, and a start
+    that training then refuses (a checkpoint is there) leaves them as they were."""
     path = Path(run_dir) / RESIDUAL_SETTINGS
-    if resume and path.exists():
+    if path.exists():
         return json.loads(path.read_text())
     settings = domain.residual_view(reuse, option)
     Path(run_dir).mkdir(parents=True, exist_ok=True)

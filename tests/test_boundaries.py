@@ -235,6 +235,7 @@ def test_a_zoo_entry_with_an_empty_set_is_a_clear_error(sandbox, capsys):
     ("algo_kwargs", "learnin_rate", "algo_kwargs: unknown SAC setting 'learnin_rate'; did you mean 'learning_rate'?"),
     ("policy_kwargs", "net_arc", "policy_kwargs: unknown SAC setting 'net_arc'; did you mean 'net_arch'?"),
     ("finetune_kwargs", "learning_rat", "finetune_kwargs: unknown SAC setting 'learning_rat'; did you mean 'learning_rate'?"),
+    ("residual_kwargs", "initial_log_st", "residual_kwargs: unknown SAC setting 'initial_log_st'; did you mean 'initial_log_std'?"),
 ])
 def test_a_typo_inside_a_nested_config_key_names_file_key_and_choices(block, key, fragment, tiny_yaml, sandbox, capsys):
     data = yaml.safe_load(tiny_yaml.read_text())

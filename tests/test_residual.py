@@ -108,3 +108,12 @@ def test_a_run_keeps_the_view_settings_it_started_with(tmp_path):
 
     first = residual_settings(Door(), None, "reach", tmp_path)
     assert residual_settings(Door(), None, "reach", tmp_path) == first == {"drawn": 1}  # not drawn again
+
+
+def test_a_residual_starts_only_from_a_gaussian_sac_policy():
+    from stable_baselines3 import TD3
+
+    from retread.skills.residual import start_at_zero
+
+    with pytest.raises(RetreadError, match="use_sde"):
+        start_at_zero(TD3("MlpPolicy", _Recorder(), policy_kwargs={"net_arch": [8]}), -2.0)

@@ -156,6 +156,31 @@ def test_warm_start_uses_the_finetune_settings(tmp_path, job):
     assert model.lr_schedule(1.0) == pytest.approx(1e-5)
 
 
+def test_a_residual_starts_at_zero_correction_with_its_own_settings(tmp_path, job):
+    """A residual's policy first outputs no correction, with the noise residual_kwargs set; a plain run ignores them."""
+    from dataclasses import replace
+
+    import torch
+
+    from retread.skills.training import _Trainer
+
+    config = tiny_config(300, residual_kwargs={"learning_starts": 7, "ent_coef": "auto_0.01", "initial_log_std": -2.0})
+    config.check_kwargs()
+
+    def model(residual):
+        run = _Trainer(replace(job, residual=residual), config, tmp_path / f"run-{residual}", progress=False, log=lambda _: None)
+        return run._new_model(run._train_envs())
+
+    plain, residual = model(False), model(True)
+    assert plain.learning_starts == 100 and residual.learning_starts == 7
+    assert residual.log_ent_coef.exp().item() == pytest.approx(0.01)
+    observations = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (5, *residual.observation_space.shape)),
+                                   dtype=torch.float32)
+    mean, log_std, _ = residual.actor.get_action_dist_params(observations)
+    assert torch.all(mean == 0) and torch.allclose(log_std, torch.full_like(log_std, -2.0), atol=0.05)
+    assert not torch.all(plain.actor.get_action_dist_params(observations)[0] == 0)
+
+
 def test_a_critic_warmup_moves_the_critics_and_not_the_policy(tmp_path, job):
     """For its first ``critic_warmup`` steps a warm start updates only the critics: the policy acts as the parent did
     while the critics learn the new reward; after them both learn."""

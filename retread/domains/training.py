@@ -145,7 +145,7 @@ def residual_job(domain: Domain, job: TrainingJob, manifest: dict, source: Domai
     """``job`` with its envs acting through ``source``'s zoo entry ``base`` (``manifest``: reused_from, residual)."""
     action = _residual_action(domain, manifest, source, base, None)
     make_env = job.make_env
-    return replace(job, make_env=lambda purpose: ResidualEnv(make_env(purpose), action))
+    return replace(job, make_env=lambda purpose: ResidualEnv(make_env(purpose), action), residual=True)
 
 
 def _residual_action(domain: Domain, manifest: dict, source: Domain, base: ZooEntry, spaces: tuple | None

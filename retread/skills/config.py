@@ -3,7 +3,7 @@
 rl-baselines3-zoo style. ``resolve`` merges ``default`` with the option's block
 (option keys win, nested dicts merged) and validates the keys and values, so a
 typo is an error rather than a silently ignored setting; the keys inside
-``algo_kwargs``/``policy_kwargs``/``finetune_kwargs`` are checked against SB3's
+``algo_kwargs``/``policy_kwargs``/``finetune_kwargs``/``residual_kwargs`` are checked against SB3's
 signatures when a run starts (:meth:`TrainConfig.check_kwargs`; predict-only
 never imports SB3). The resolved dict is saved next to every checkpoint.
 """
@@ -22,6 +22,8 @@ from retread.errors import MAX_EPISODES, MAX_SEED, MAX_STEPS, RetreadError, did_
 # the settings a warm start applies on top of algo_kwargs (see TrainConfig.finetune_kwargs); critic_warmup is ours:
 # the first that many steps of a warm start update the critics only, the policy acting as it was
 FINETUNED = ("learning_starts", "learning_rate", "critic_warmup")
+# ours among residual_kwargs (see TrainConfig.residual_kwargs): the log std the correction's policy starts with
+INITIAL_LOG_STD = "initial_log_std"
 # SB3 constructor arguments the trainer sets itself: in algo_kwargs they would collide with its own
 _SET_BY_TRAINER = {"self", "policy", "env", "seed", "verbose", "device", "tensorboard_log", "policy_kwargs", "_init_setup_model"}
 _SET_BY_ALGORITHM = {"self", "observation_space", "action_space", "lr_schedule"}
@@ -67,6 +69,10 @@ class TrainConfig:
     # on top of algo_kwargs when the run warm-starts from a trained policy (origin-finetune): a random
     # warm-up and the from-scratch learning rate were measured to wreck a good policy within 4 000 steps
     finetune_kwargs: dict = field(default_factory=dict)
+    # on top of algo_kwargs when the policy learns a correction to a reused one (retread train --residual): its mean
+    # starts at zero, so the reused policy acts as it is, and SAC's own start (uniform random actions, then noise of
+    # std ~1) would shake a policy that already brings the hand most of the way; initial_log_std sets that noise
+    residual_kwargs: dict = field(default_factory=dict)
     source: ClassVar[str] = "hyperparameters"  # where the settings came from, for errors (set by from_dict)
 
     def to_dict(self) -> dict:
@@ -85,19 +91,24 @@ class TrainConfig:
                 raise RetreadError(f"{source}: {key} must be {'a name' if key == 'algo' else 'a mapping of settings'}, got {value!r}")
         if "critic_warmup" in data.get("finetune_kwargs", {}):  # SB3 checks its own settings, this one is ours
             whole(f"{source}: finetune_kwargs: critic_warmup", data["finetune_kwargs"]["critic_warmup"], 0, MAX_STEPS)
+        if INITIAL_LOG_STD in data.get("residual_kwargs", {}):  # SAC clips its log std to [-20, 2]
+            finite(f"{source}: residual_kwargs: {INITIAL_LOG_STD}", data["residual_kwargs"][INITIAL_LOG_STD], -20.0, 2.0)
         config = cls(**data)
         config.source = source
         return config
 
     def check_kwargs(self) -> None:
-        """Every key inside algo_kwargs, policy_kwargs and finetune_kwargs must be one SB3 (or the warm start) takes."""
+        """Every key inside algo_kwargs, policy_kwargs, finetune_kwargs and residual_kwargs must be one SB3 (or the
+        warm start, or the residual) takes."""
         from retread.skills.checkpoint import algorithm
 
         algo = algorithm(self.algo)
+        constructor = set(inspect.signature(algo).parameters) - _SET_BY_TRAINER
         valid = {
-            "algo_kwargs": set(inspect.signature(algo).parameters) - _SET_BY_TRAINER,
+            "algo_kwargs": constructor,
             "policy_kwargs": set(inspect.signature(algo.policy_aliases["MlpPolicy"]).parameters) - _SET_BY_ALGORITHM,
             "finetune_kwargs": set(FINETUNED),
+            "residual_kwargs": constructor | {INITIAL_LOG_STD},
         }
         for block, names in valid.items():
             for key in getattr(self, block):

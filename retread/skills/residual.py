@@ -15,6 +15,7 @@ from typing import Callable, Protocol
 import gymnasium as gym
 import numpy as np
 
+from retread.errors import RetreadError
 from retread.skills.option import Policy
 
 
@@ -49,6 +50,23 @@ class ResidualPolicy:
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         return self.action(observation, self.residual(observation))
+
+
+def start_at_zero(model, log_std: float | None) -> None:
+    """Make a new SAC ``model``'s policy output a zero correction, with ``log_std`` (None: SB3's own start) as the
+    log std of its noise at every state: it first acts as the reused policy does, and explores around it."""
+    import torch
+
+    actor = model.actor
+    if not all(isinstance(getattr(actor, layer, None), torch.nn.Linear) for layer in ("mu", "log_std")):
+        raise RetreadError(f"a residual starts from a SAC policy without gSDE (use_sde); this one is "
+                           f"{type(model).__name__}: set algo: SAC and leave use_sde out of its settings")
+    with torch.no_grad():
+        actor.mu.weight.zero_()
+        actor.mu.bias.zero_()
+        if log_std is not None:
+            actor.log_std.weight.mul_(0.01)  # nearly the same noise at every state at first; it learns its own
+            actor.log_std.bias.fill_(log_std)
 
 
 class ResidualEnv(gym.Wrapper):

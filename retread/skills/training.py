@@ -43,12 +43,13 @@ import yaml
 
 from retread.errors import RetreadError
 from retread.skills.checkpoint import algorithm, check_spaces, load_model, save_model
-from retread.skills.config import TrainConfig
+from retread.skills.config import INITIAL_LOG_STD, TrainConfig
 from retread.skills.features import FeatureLayout
 from retread.skills.io import (atomic_dir, exclusive_dir, recover_dir, sha256_file, write_bytes_atomic, write_json_atomic,
                                write_npz_atomic)
 from retread.skills.observation import LeadingObservation, width
 from retread.skills.option import Policy, SB3Policy
+from retread.skills.residual import start_at_zero
 from retread.skills.rollout import Episode, episodes_set, merge_sets, rollout, success_rate
 from retread.skills.samples import SampleSet
 from retread.stats import rate_with_interval
@@ -88,6 +89,9 @@ class TrainingJob:
     # method that grades where its option ends passes the grade, and its bar is then on the mean grade
     score: Callable[[Episode], float] | None = None
     judge: Judge | None = None  # judges convergence instead of the eval env's episodes (and their score)
+    # the policy learns a correction to a reused one (retread.skills.residual): residual_kwargs apply, and the
+    # correction starts at zero
+    residual: bool = False
 
 
 @dataclass
@@ -450,8 +454,11 @@ class _Trainer:
             model.learning_rate = tuning.get("learning_rate", model.learning_rate)
             model._setup_lr_schedule()  # the optimisers read their rate from this schedule at every update
             return model
+        kwargs = dict(cfg.algo_kwargs)
+        if self.job.residual:
+            kwargs.update({k: v for k, v in cfg.residual_kwargs.items() if k != INITIAL_LOG_STD})
         try:
-            return algo(
+            model = algo(
                 "MlpPolicy",
                 env,
                 seed=cfg.seed,
@@ -460,11 +467,14 @@ class _Trainer:
                 tensorboard_log=str(self.run_dir / "tb"),
                 # a copy: SB3 adds use_sde to the dict it is given, which would then reach the run's config.yml
                 policy_kwargs=dict(cfg.policy_kwargs) or None,
-                **cfg.algo_kwargs,
+                **kwargs,
             )
         except (TypeError, ValueError, AssertionError) as exc:  # the keys are checked: a value SB3 cannot use
-            raise RetreadError(f"{cfg.source}: {cfg.algo} refused a value of algo_kwargs or policy_kwargs "
-                               f"({exc.__class__.__name__}: {exc}); fix it in the file") from None
+            raise RetreadError(f"{cfg.source}: {cfg.algo} refused a value of algo_kwargs, policy_kwargs or "
+                               f"residual_kwargs ({exc.__class__.__name__}: {exc}); fix it in the file") from None
+        if self.job.residual:
+            start_at_zero(model, cfg.residual_kwargs.get(INITIAL_LOG_STD))
+        return model
 
     def _learn(self, model, steps: int) -> None:
         callback = _make_callback(self)

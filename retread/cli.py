@@ -304,7 +304,8 @@ def train_cmd(
     reuse: Optional[str] = typer.Option(None, help="start from this domain's trained OPTION (e.g. kinova3: the cup's "
                                         "reach, carried to the door) instead of from scratch"),
     residual: bool = typer.Option(False, help="with --reuse: keep the reused policy as it is, acting through the "
-                                  "domain's view of the task, and train only a correction on top of it"),
+                                  "domain's view of the task, and train only a correction on top of it (the YAML's "
+                                  "residual_kwargs apply)"),
 ):
     """Train OPTION independently from its own origin sampler until it converges."""
     from retread.domains import get_domain

@@ -473,25 +473,33 @@ def reuse_section(library: Library) -> list[str]:
             *residuals]
 
 
-# a residual reuse run: runs/<domain>/<option>-residual-from-<domain>-seed<seed>
-RESIDUAL_RUN = re.compile(r"([a-z]+)-residual-from-(.+)-seed(\d+)")
+# a residual reuse run: runs/<domain>/<option>-residual-from-<domain>[-trial-<setting>]-seed<seed>, a trial with
+# other settings than the committed config's
+RESIDUAL_RUN = re.compile(r"([a-z]+)-residual-from-([a-z0-9-]+?)(?:-trial-(.+))?-seed(\d+)")
+# what a residual trial's config cannot say (what the code did then)
+RESIDUAL_TRIALS = {"sac-start": "SAC's own start, before residual_kwargs and the zero start existed (commit 31107ef: "
+                                "5 000 uniform random steps, then a correction of std ~1), otherwise as"}
 
 
 def residual_rows(domain: str, checkpoints: dict[str, dict], reused: dict[tuple[str, int], tuple]) -> list[str]:
     """Residual reuse runs (``--reuse DOMAIN --residual``), each against the same option trained here from scratch
     on the same seed; then, per seed, with the options reused whole beside it (``reused``: (option, seed) ->
     (samples reused, from scratch), either None where that run is missing or did not converge)."""
-    rows, together = [], []
+    rows, together, trials = [], [], False
     for run, state in checkpoints.items():
         match = RESIDUAL_RUN.fullmatch(Path(run).name)
         if match is None:
             continue
-        option, source, seed = match.groups()
+        option, source, trial, seed = match.groups()
         cell, samples = samples_to_converge(state)
         scratch_state = checkpoints.get(f"runs/{domain}/{option}-seed{seed}")
+        how = (f"`retread train {option} --domain {domain} --seed {seed} --reuse {source} --residual --no-publish`"
+               if trial is None else f"trial `{trial}`: {RESIDUAL_TRIALS.get(trial, 'as')} `{rel(ROOT / run / 'config.yml')}`")
         rows.append([option, source, seed, cell, samples_to_converge(scratch_state)[0], reuse_ratio(samples, scratch_state),
-                     curve(state["curve"]),
-                     f"`retread train {option} --domain {domain} --seed {seed} --reuse {source} --residual --no-publish`"])
+                     curve(state["curve"]), how])
+        if trial is not None:
+            trials = True
+            continue
         others = {o: pair for (o, s), pair in reused.items() if s == int(seed) and o != option}
         parts = [(samples, samples_to_converge(scratch_state)[1]), *others.values()]
         if others and all(None not in pair for pair in parts):
@@ -503,9 +511,10 @@ def residual_rows(domain: str, checkpoints: dict[str, dict], reused: dict[tuple[
         return []
     return ["Residual reuse: the other domain's policy kept as it is, acting through this domain's view of the task, "
             "and a new policy trained only to correct it (`--residual`; `retread/skills/residual.py`). Samples are the "
-            "correction's; the reused policy's own training is not counted, as above:", "",
+            "correction's; the reused policy's own training is not counted, as above." + (
+                " A trial ran with other settings than the committed code and config give." if trials else ""), "",
             *table(["option", "reused from", "seed", "samples, residual", "samples, from scratch", "residual / scratch",
-                    "eval success at each check", "command"], rows),
+                    "eval success at each check", "command or config"], rows),
             *(["With the options reused whole on the same seed (above):", "",
                *table(["options", "seed", "samples, reused", "samples, from scratch", "reused / scratch"], together)]
               if together else [])]

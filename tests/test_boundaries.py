@@ -252,6 +252,9 @@ def test_a_bad_scalar_in_the_config_names_file_and_key(tiny_yaml, sandbox, capsy
     data["lift"] = {"eval_episodes": 0}
     tiny_yaml.write_text(yaml.safe_dump(data))
     refused(["train", "lift", "--domain", "kinematic"], capsys, f"{tiny_yaml} [lift]: eval_episodes must be a whole number")
+    data["lift"] = {"residual_kwargs": {"initial_log_std": 5}}
+    tiny_yaml.write_text(yaml.safe_dump(data))
+    refused(["train", "lift", "--domain", "kinematic"], capsys, f"{tiny_yaml} [lift]: residual_kwargs: initial_log_std")
 
 
 # --- ledgers ---------------------------------------------------------------------

@@ -96,6 +96,19 @@ def test_a_residual_entry_refuses_a_reused_policy_that_changed_since():
         deployed_policy(door, ZooEntry(door.zoo_dir / "reach", manifest), policy=None, spaces=None)
 
 
+def test_a_residual_job_is_marked_so_and_a_residual_entry_is_never_warm_started(monkeypatch):
+    import retread.domains.training as training
+    from retread.domains.training import option_job, residual_job, warm_start_model
+    from retread.skills.zoo import ZooEntry
+
+    kinematic = get_domain("kinematic")
+    monkeypatch.setattr(training, "_residual_action", lambda *args: ResidualAction(_base, _swap_view, [1.0, 1.0]))
+    assert residual_job(kinematic, option_job(kinematic, "reach"), {}, kinematic, None).residual
+    entry = ZooEntry(kinematic.zoo_dir / "reach", {"residual": {}, "reused_from": {"domain": "kinova3", "option": "reach"}})
+    with pytest.raises(RetreadError, match="residual correction of kinova3's reach.*reuse it with --residual"):
+        warm_start_model(entry, "reuse it with --residual")
+
+
 def test_a_run_keeps_the_view_settings_it_started_with(tmp_path):
     from retread.domains.training import residual_settings
 
@@ -111,9 +124,11 @@ def test_a_run_keeps_the_view_settings_it_started_with(tmp_path):
 
 
 def test_a_residual_starts_only_from_a_gaussian_sac_policy():
-    from stable_baselines3 import TD3
+    from stable_baselines3 import SAC, TD3
 
     from retread.skills.residual import start_at_zero
 
     with pytest.raises(RetreadError, match="use_sde"):
         start_at_zero(TD3("MlpPolicy", _Recorder(), policy_kwargs={"net_arch": [8]}), -2.0)
+    with pytest.raises(RetreadError, match="use_sde"):
+        start_at_zero(SAC("MlpPolicy", _Recorder(), use_sde=True, policy_kwargs={"net_arch": [8]}), -2.0)

@@ -173,12 +173,25 @@ def test_a_residual_starts_at_zero_correction_with_its_own_settings(tmp_path, jo
 
     plain, residual = model(False), model(True)
     assert plain.learning_starts == 100 and residual.learning_starts == 7
-    assert residual.log_ent_coef.exp().item() == pytest.approx(0.01)
+    assert residual.log_ent_coef.exp().item() == pytest.approx(0.01) and plain.log_ent_coef.exp().item() == 1.0
     observations = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (5, *residual.observation_space.shape)),
                                    dtype=torch.float32)
     mean, log_std, _ = residual.actor.get_action_dist_params(observations)
     assert torch.all(mean == 0) and torch.allclose(log_std, torch.full_like(log_std, -2.0), atol=0.05)
     assert not torch.all(plain.actor.get_action_dist_params(observations)[0] == 0)
+
+
+def test_a_residual_neither_warm_starts_nor_trains_other_than_a_gaussian_sac(tmp_path, job):
+    from dataclasses import replace
+
+    from retread.skills.training import _Trainer
+
+    with pytest.raises(RetreadError, match="cannot also warm-start"):
+        replace(job, residual=True, warm_start=tmp_path / "model.zip")
+    config = tiny_config(300, residual_kwargs={"use_sde": True})
+    run = _Trainer(replace(job, residual=True), config, tmp_path / "run", progress=False, log=lambda _: None)
+    with pytest.raises(RetreadError, match="without gSDE: set algo: SAC and remove use_sde"):
+        run._new_model(run._train_envs())
 
 
 def test_a_critic_warmup_moves_the_critics_and_not_the_policy(tmp_path, job):

@@ -54,7 +54,7 @@ from retread.composability.sets import OptionRecord
 from retread.defaults import DEFAULT_MEASURE_EPISODES, DEFAULT_TARGET
 from retread.domains.base import Mixture, OwnOrigin, StatePool
 from retread.domains.chain import chain_end_states, measure_chain, suffix_samples
-from retread.domains.training import adaptation_run_dir, option_config, option_job
+from retread.domains.training import adaptation_run_dir, option_config, option_job, warm_start_model
 from retread.errors import RetreadError, choose, validated
 from retread.registrations import remember
 from retread.skills.features import FeatureView
@@ -615,7 +615,7 @@ class OriginFinetuneAdapter(Adapter):
     def finetune_job(self, pair: PairToAdapt, trained_from: StatePool, judged_from: StatePool) -> TrainingJob:
         start = Mixture([(trained_from, 0.5), (OwnOrigin(), 0.5)])
         return option_job(pair.domain, pair.downstream.name, start=start, judged_from=judged_from,
-                          warm_start=pair.library.entry(pair.downstream.name, pair.downstream_variant).path / "model.zip")
+                          warm_start=continued_model(pair.library, pair.downstream.name, pair.downstream_variant))
 
 
 class ChainFinetuneAdapter(OriginFinetuneAdapter):
@@ -707,9 +707,14 @@ class SupportAdapter(Adapter):
     def upstream_job(self, pair: PairToAdapt, task) -> TrainingJob:
         """The upstream trained on ``task`` from where the plan starts it, warm-started if the method is: from the
         adapted upstream the plan runs, if given, else the zoo's own."""
-        warm_start = (pair.library.entry(pair.upstream.name, pair.upstream_variant).path / "model.zip"
-                      if self.warm_starts else None)
+        warm_start = continued_model(pair.library, pair.upstream.name, pair.upstream_variant) if self.warm_starts else None
         return option_job(pair.domain, pair.upstream.name, task=task, warm_start=warm_start, start=pair.upstream_start)
+
+
+def continued_model(library: Library, option: str, variant: str | None) -> Path:
+    """The policy a warm-starting method continues: the entry's model (a residual entry's cannot be)."""
+    scratch = ", ".join(a.name for a in ADAPTERS.values() if not a.warm_starts)
+    return warm_start_model(library.entry(option, variant), f"adapt it with a method that trains from scratch ({scratch})")
 
 
 def nearest_start_task(pair: PairToAdapt, task_class, model, good: FeatureView, **task_kwargs):

@@ -26,9 +26,10 @@ default:
   finetune_kwargs:  # warm starts (origin-finetune): act with the policy from step one, learn gently
     learning_starts: 0
     learning_rate: 0.0001
-  # --residual (the cup's reach corrected through the door's view): the correction starts at zero and explores
-  # with std ~0.14 around it. With SAC's own start (5 000 uniform random steps, then std ~1 and entropy weight 1)
-  # the door reach converged in 90k and 50k steps on training seeds 0 and 1; with these, see docs/results.md
+  # --residual (the cup's reach corrected through the door's view): after 1 000 uniform random steps the correction
+  # starts at zero with noise of std ~0.14 and entropy weight 0.01. With SAC's own start (5 000 random steps, then a
+  # correction of std ~1 and entropy weight 1) the door reach converged in 90k and 50k steps on training seeds 0 and
+  # 1; with these, docs/results.md (residual reuse)
   residual_kwargs:
     learning_starts: 1000
     ent_coef: auto_0.01

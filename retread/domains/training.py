@@ -95,7 +95,7 @@ def train_independent(
     the two domains' observation and action spaces must match. Its first evaluation, at step 0, is the reused
     policy as it is. ``residual``: the reused policy is kept as it is and acts through the domain's view
     (:meth:`~retread.domains.base.Domain.residual_view`), and a new policy learns only its correction
-    (:mod:`retread.skills.residual`). Publishing refuses a run that did not converge or measures below the zoo's
+    (:mod:`retread.skills.residual`), with ``residual_kwargs`` in place of ``finetune_kwargs``. Publishing refuses a run that did not converge or measures below the zoo's
     entry unless ``force``.
     """
     if residual and reuse is None:
@@ -106,7 +106,7 @@ def train_independent(
         source = read_entry(locate_entry(reuse.zoo_dir, option, None, reuse.name))
         parent = {"reused_from": {"domain": reuse.name, "option": option, "model.zip": source.manifest["files"]["model.zip"]}}
         if not residual:
-            warm_start = source.path / "model.zip"
+            warm_start = warm_start_model(source, "reuse it with --residual")
     name = option if reuse is None else f"{option}-{'residual-' if residual else ''}from-{reuse.name}"
     run_dir = run_dir or default_run_dir(domain, name, config.seed)
     job = independent_job(domain, option, config, warm_start)
@@ -124,6 +124,15 @@ def train_independent(
         entry = publish(run_dir, domain.zoo_dir / option,
                         {"name": option, "kind": "independent", **parent, "command": command}, force=force)
     return result, entry
+
+
+def warm_start_model(entry: ZooEntry, fix: str) -> Path:
+    """The model a warm start continues: ``entry``'s. A residual entry's is only a correction of another policy
+    (:mod:`retread.skills.residual`), which continued on its own would act without it: refused, naming ``fix``."""
+    if "residual" in entry.manifest:
+        raise RetreadError(f"{entry.path} is a residual correction of {entry.manifest['reused_from']['domain']}'s "
+                           f"{entry.manifest['reused_from']['option']}, which a warm start cannot continue on its own; {fix}")
+    return entry.path / "model.zip"
 
 
 RESIDUAL_SETTINGS = "residual.json"  # a residual run's view settings, beside its checkpoint

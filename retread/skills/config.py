@@ -91,8 +91,8 @@ class TrainConfig:
                 raise RetreadError(f"{source}: {key} must be {'a name' if key == 'algo' else 'a mapping of settings'}, got {value!r}")
         if "critic_warmup" in data.get("finetune_kwargs", {}):  # SB3 checks its own settings, this one is ours
             whole(f"{source}: finetune_kwargs: critic_warmup", data["finetune_kwargs"]["critic_warmup"], 0, MAX_STEPS)
-        if INITIAL_LOG_STD in data.get("residual_kwargs", {}):  # SAC clips its log std to [-20, 2]
-            finite(f"{source}: residual_kwargs: {INITIAL_LOG_STD}", data["residual_kwargs"][INITIAL_LOG_STD], -20.0, 2.0)
+        if INITIAL_LOG_STD in data.get("residual_kwargs", {}):  # inside SAC's clip of its log std, [-20, 2]
+            finite(f"{source}: residual_kwargs: {INITIAL_LOG_STD}", data["residual_kwargs"][INITIAL_LOG_STD], -10.0, 1.0)
         config = cls(**data)
         config.source = source
         return config
@@ -113,7 +113,8 @@ class TrainConfig:
         for block, names in valid.items():
             for key in getattr(self, block):
                 if key not in names:
-                    raise RetreadError(f"{self.source}: {block}: {did_you_mean(f'{self.algo} setting', key, names)}")
+                    where = f" ({key} belongs in residual_kwargs)" if key == INITIAL_LOG_STD else ""
+                    raise RetreadError(f"{self.source}: {block}: {did_you_mean(f'{self.algo} setting', key, names)}{where}")
 
 
 def _merge(base: dict, override: dict) -> dict:

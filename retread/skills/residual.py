@@ -5,7 +5,8 @@ A view maps this task's observation to what the reused policy expects to see, an
 this task's action. The agent that trains sees this task's observation and outputs a correction, scaled per
 action dimension and added to the mapped action: what the reused policy already does right (for the Kinova3
 door, bring the hand to the grasp point) costs no samples, and the agent learns what it never did (turning the
-hand to the lever).
+hand to the lever). The correction's policy starts at zero (:func:`start_at_zero`): once SAC's uniform random
+warm-up (a short one, ``residual_kwargs``) is over, the reused policy acts as it is and the noise explores around it.
 """
 
 from __future__ import annotations

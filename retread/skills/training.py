@@ -93,6 +93,11 @@ class TrainingJob:
     # correction starts at zero
     residual: bool = False
 
+    def __post_init__(self):
+        if self.residual and self.warm_start is not None:  # the correction starts at zero; a warm start would not
+            raise RetreadError(f"{self.option}: a residual trains a new correction and cannot also warm-start from "
+                               f"{self.warm_start}; drop one of the two")
+
 
 @dataclass
 class TrainResult:
@@ -457,6 +462,9 @@ class _Trainer:
         kwargs = dict(cfg.algo_kwargs)
         if self.job.residual:
             kwargs.update({k: v for k, v in cfg.residual_kwargs.items() if k != INITIAL_LOG_STD})
+            if cfg.algo != "SAC" or kwargs.get("use_sde") or cfg.policy_kwargs.get("use_sde"):  # start_at_zero's layers
+                raise RetreadError(f"{cfg.source}: a residual trains a SAC policy without gSDE: set algo: SAC and "
+                                   "remove use_sde from its settings")
         try:
             model = algo(
                 "MlpPolicy",
@@ -470,8 +478,9 @@ class _Trainer:
                 **kwargs,
             )
         except (TypeError, ValueError, AssertionError) as exc:  # the keys are checked: a value SB3 cannot use
-            raise RetreadError(f"{cfg.source}: {cfg.algo} refused a value of algo_kwargs, policy_kwargs or "
-                               f"residual_kwargs ({exc.__class__.__name__}: {exc}); fix it in the file") from None
+            blocks = "algo_kwargs, policy_kwargs or residual_kwargs" if self.job.residual else "algo_kwargs or policy_kwargs"
+            raise RetreadError(f"{cfg.source}: {cfg.algo} refused a value of {blocks} "
+                               f"({exc.__class__.__name__}: {exc}); fix it in the file") from None
         if self.job.residual:
             start_at_zero(model, cfg.residual_kwargs.get(INITIAL_LOG_STD))
         return model

@@ -22,9 +22,13 @@ policy_kwargs:
   - 256
   - 256
 probe_episodes: 500
+residual_kwargs:
+  ent_coef: auto_0.01
+  initial_log_std: -2.0
+  learning_starts: 1000
 result_episodes: 1000
 reward_scale: 1.0
 seed: 0
 success_threshold: 0.95
 torch_threads: 1
-total_steps: 100000
+total_steps: 300000

@@ -501,9 +501,12 @@ def residual_rows(domain: str, checkpoints: dict[str, dict], reused: dict[tuple[
             trials = True
             continue
         others = {o: pair for (o, s), pair in reused.items() if s == int(seed) and o != option}
-        parts = [(samples, samples_to_converge(scratch_state)[1]), *others.values()]
+        repairs = {f"{m[1]} repair ({m[2]})": (samples_to_converge(repair)[1], 0) for run, repair in checkpoints.items()
+                   if (m := RESIDUAL_REPAIR.fullmatch(Path(run).name)) and (m[3], m[4]) == (option, seed)}
+        parts = [(samples, samples_to_converge(scratch_state)[1]), *others.values(), *repairs.values()]
         if others and all(None not in pair for pair in parts):
-            together.append((" + ".join([f"{option} (residual)", *others]), seed, *(sum(p[i] for p in parts) for i in (0, 1))))
+            together.append((" + ".join([f"{option} (residual)", *others, *repairs]), seed,
+                             *(sum(p[i] for p in parts) for i in (0, 1))))
     if len(together) > 1:
         together.append(("every seed above", "", *(sum(row[i] for row in together) for i in (2, 3))))
     together = [[name, seed, f"{a:,}", f"{b:,}", f"{a / b:.2f}"] for name, seed, a, b in together]
@@ -515,9 +518,18 @@ def residual_rows(domain: str, checkpoints: dict[str, dict], reused: dict[tuple[
                 " A trial ran with other settings than the committed code and config give." if trials else ""), "",
             *table(["option", "reused from", "seed", "samples, residual", "samples, from scratch", "residual / scratch",
                     "eval success at each check", "command or config"], rows),
-            *(["With the options reused whole on the same seed (above):", "",
+            *(["With the options reused whole on the same seed (above), and the repair of the pair where the residual "
+               "does not end where the next option starts. A repair is made with the seed's two runs published as the "
+               "zoo's (`--force`) in a copy of the project, by `retread adapt UPSTREAM DOWNSTREAM --method METHOD "
+               f"--domain {domain} --budget 100000 --seed SEED`; its run is committed as "
+               f"`runs/{domain}/<downstream>-<method>-after-<option>-residual-seed<seed>`, and the zoo keeps its own "
+               "entries:", "",
                *table(["options", "seed", "samples, reused", "samples, from scratch", "reused / scratch"], together)]
               if together else [])]
+
+
+# a repair of the pair a residual run starts: runs/<domain>/<downstream>-<method>-after-<option>-residual-seed<seed>
+RESIDUAL_REPAIR = re.compile(r"([a-z]+)-([a-z-]+)-after-([a-z]+)-residual-seed(\d+)")
 
 
 # a reuse run with other settings than its zoo entry's: runs/<domain>/<option>-from-<domain>-trial-<setting>-seed<seed>

@@ -95,8 +95,8 @@ def train_independent(
     the two domains' observation and action spaces must match. Its first evaluation, at step 0, is the reused
     policy as it is. ``residual``: the reused policy is kept as it is and acts through the domain's view
     (:meth:`~retread.domains.base.Domain.residual_view`), and a new policy learns only its correction
-    (:mod:`retread.skills.residual`), with ``residual_kwargs`` in place of ``finetune_kwargs``. Publishing refuses a run that did not converge or measures below the zoo's
-    entry unless ``force``.
+    (:mod:`retread.skills.residual`), with ``residual_kwargs`` in place of ``finetune_kwargs``. Publishing refuses
+    a run that did not converge or measures below the zoo's entry unless ``force``.
     """
     if residual and reuse is None:
         raise RetreadError("a residual corrects a reused policy: name the domain it comes from with --reuse")

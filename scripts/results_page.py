@@ -501,8 +501,8 @@ def residual_rows(domain: str, checkpoints: dict[str, dict], reused: dict[tuple[
             trials = True
             continue
         others = {o: pair for (o, s), pair in reused.items() if s == int(seed) and o != option}
-        repairs = {f"{m[1]} repair ({m[2]})": (samples_to_converge(repair)[1], 0) for run, repair in checkpoints.items()
-                   if (m := RESIDUAL_REPAIR.fullmatch(Path(run).name)) and (m[3], m[4]) == (option, seed)}
+        repairs = {f"{m[1]} repair ({m[2]})": (samples_to_converge(repair)[1], 0) for name, repair in checkpoints.items()
+                   if (m := RESIDUAL_REPAIR.fullmatch(Path(name).name)) and (m[3], m[4]) == (option, seed)}
         parts = [(samples, samples_to_converge(scratch_state)[1]), *others.values(), *repairs.values()]
         if others and all(None not in pair for pair in parts):
             together.append((" + ".join([f"{option} (residual)", *others, *repairs]), seed,

@@ -11,8 +11,9 @@ is left out and counted), each from:
 - ``as handed over``: the exact simulator state (velocities, joints, grip and cup as carry left them);
 - ``stopped``: the same state at rest (velocities zeroed, the controller re-synced: what every staged start has);
 - ``re-gripped``: the same hand pose and joints, the cup in the calibrated grasp and the arm at rest;
-- ``re-staged``: the same hand pose with the calibrated grasp, the arm's joints by IK from home: how place's probes
-  are staged (:func:`~retread.domains.kinova3.staging.stage_holding`).
+- ``re-staged``: the same hand pose with the calibrated grasp, the arm's joints by IK from home, started at once:
+  how place's probes were staged before they held the cup first
+  (:func:`~retread.domains.kinova3.staging.stage_holding`; now :data:`~retread.domains.kinova3.staging.PLACE_HELD_STEPS`).
 
 The oracle's embedding of the four starts is nearly the same (the largest differences are written beside the
 rates), and so is place's a-priori competence there (written beside them too), so where their success differs, by

@@ -26,6 +26,7 @@ from retread.adaptation.library import Library
 from retread.adaptation.plans import PlanLedger
 from retread.defaults import DEFAULT_DOMAIN
 from retread.domains import domain_names
+from retread.domains.kinova3.staging import PLACE_HELD_STEPS
 from retread.domains.training import default_run_dir
 from retread.experiments.evaluation.ledger import Ledger
 from retread.experiments.calibration import CEILING_FOLDS
@@ -726,13 +727,14 @@ def restaging_section(domain: str) -> list[str]:
             f"{found['pair'].split('-')[1].capitalize()} run from each of the {found['handed_over']} states where "
             f"{found['pair'].split('-')[0]} (from its own origin, {found['episodes']} runs on seeds from {found['seed']}, "
             "development seeds) really handed over: as it was, at rest, with the cup re-gripped in the calibrated grasp "
-            "at the same hand pose and joints, and re-staged as place's probes are (the same hand pose, the calibrated "
-            f"grasp, the joints by IK from home) (`{found['command']}`). The starts barely differ in what the oracle "
+            "at the same hand pose and joints, and re-staged as place's probes were before they held the cup first (the same "
+            f"hand pose, the calibrated grasp, the joints by IK from home, started at once) (`{found['command']}`). The starts barely differ in what the oracle "
             "embeds (largest change of the hand, the cup, its tilt; and of the arm's joints, which the feature layout "
             "does not hold) and place's a-priori competence there hardly moves, yet where carry really left it place succeeds least, a full cup above all: the motion and, "
             "more, the grip a real grasp carried that far leaves (not the arm's posture: re-gripped and re-staged "
-            "agree) are what place's staged probes, all at rest in the calibrated grasp or far off it, never hold, "
-            "so no model fitted on them ranks the real hand-overs as well as the hand-over ceiling above.", "",
+            "agree) are what place's staged probes, all at rest in the calibrated grasp or far off it, never held. "
+            f"Place's probes now hold the cup {PLACE_HELD_STEPS[0]}-{PLACE_HELD_STEPS[1]} control steps before place "
+            "starts, so their grip has settled as a real one has.", "",
             *table(["place started", "success", "competence predicted", *contents,
                     "largest change: hand / cup / tilt / arm joints"], rows)]
 

@@ -852,6 +852,25 @@ def test_cup_in_hand_probes_cover_the_in_hand_poses_a_chain_hands_over(domain, o
         assert spread[0] <= np.percentile(chain_offset[:, axis], 5) and spread[1] >= np.percentile(chain_offset[:, axis], 95)
 
 
+def test_place_probes_start_from_a_settled_grip(domain, sim):
+    """Place's probes hold the cup :data:`PLACE_HELD_STEPS` before they start, as long as a real grasp has held it
+    where carry hands over: by then the closing fingers have nearly stopped, where a grip staged and started at
+    once still closes on the cup for tens of steps."""
+    from retread.domains.kinova3.staging import PLACE_HELD_STEPS, stage_holding
+
+    def closing():  # how far the fingers close in the next 5 control steps
+        before = float(view(sim.features())["gripper"])
+        sim.settle(5, gripper=1.0)
+        return before - float(view(sim.features())["gripper"])
+
+    rng = np.random.default_rng(23)
+    stage(domain, sim, "place", rng, "probe")
+    settled = closing()
+    cup, (_, ee_mat) = sim.d.xpos[sim.cup_body].copy(), sim.ee_pose()
+    stage_holding(sim, cup, ee_mat)
+    assert PLACE_HELD_STEPS[0] >= 20 and abs(settled) < 0.4 * closing()
+
+
 def test_holding_staged_from_the_arms_own_joints_keeps_its_posture(domain, sim):
     """``q_seed``: IK from where the arm is keeps its posture, where IK from home takes home's (the re-grip and the
     re-stage of benchmarks/handover_restaging.py)."""

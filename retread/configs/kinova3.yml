@@ -33,4 +33,5 @@ reach:
 grasp: {}
 lift: {}
 carry: {}
-place: {}
+place:
+  probe_episodes: 2000  # its probes hold the cup up to 60 steps first, spread over all of INIT: 500 left carry's real ends a few neighbours each

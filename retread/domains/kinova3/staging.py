@@ -49,6 +49,12 @@ IN_HAND_SHIFT = ((-0.015, 0.015), (-0.015, 0.01))  # m, :func:`sample_in_hand`'s
 IN_HAND_SWING_DEG = 55.0  # about the pads' axis
 IN_HAND_LEAN_DEG = 15.0  # about grip y: towards a pad
 IN_HAND_SHARE = 0.6  # of a cup-in-hand probe's draws off the calibrated grasp (the rest keep it, as origins do)
+#: control steps (drawn in this range) a place probe holds the cup, the gripper closing, before place starts: a real
+#: grasp has held it that long and more by the time carry hands over, and its grip has settled (the opening falls from
+#: 0.38 to 0.37 and the cup sinks ~1 mm in the fingers over ~30 steps; a full cup swings in them or falls out). From
+#: carry's real hand-overs re-staged and started at once, place set a full cup down in 48 % of the runs; held 30 steps
+#: first, 15 %; as carry left them, 14 % (development seeds)
+PLACE_HELD_STEPS = (20, 60)
 
 
 # --- rotations -------------------------------------------------------------------
@@ -274,10 +280,10 @@ def grasp_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 # --- cup in hand ---------------------------------------------------------------------
 
 
-def _hold_at(sim, cup_xy, height, yaw, tilt=(0.0, 0.0), in_hand=None) -> bool:
+def _hold_at(sim, cup_xy, height, yaw, tilt=(0.0, 0.0), in_hand=None, settle=HOLD_SETTLE_STEPS) -> bool:
     table_z = table_top_z(sim)
     cup_pos = np.array([cup_xy[0], cup_xy[1], table_z + CUP_HALF_HEIGHT + height])
-    stage_holding(sim, cup_pos, gripper_down(yaw, *tilt), in_hand=in_hand)
+    stage_holding(sim, cup_pos, gripper_down(yaw, *tilt), in_hand=in_hand, settle=settle)
     f = sim.features()
     return bool(f[LAYOUT_GRASPED] > 0.5) and not sim.violations()
 
@@ -340,7 +346,8 @@ def place_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 
 def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Cup held within 2.5 cm over the target, bottom 11-36 cm up, yaw +-90 deg, tilted up to 30 deg, off the
-    calibrated grasp (:func:`sample_in_hand`) :data:`IN_HAND_SHARE` of the time.
+    calibrated grasp (:func:`sample_in_hand`) :data:`IN_HAND_SHARE` of the time, and held there
+    :data:`PLACE_HELD_STEPS` before place starts.
 
     All of INIT the arm can hold the cup in, not just where place trains: carry really ends
     21-33 cm up and 6-28 deg tilted, and probes only up to 25 cm and 10 deg left the
@@ -356,6 +363,7 @@ def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
             rng.uniform(-np.pi / 2, np.pi / 2),
             sample_tilt(rng, 30.0),
             probe_in_hand(rng),
+            int(rng.integers(PLACE_HELD_STEPS[0], PLACE_HELD_STEPS[1] + 1)),
         )
 
     redraw(sim, SPECS["place"], draw)

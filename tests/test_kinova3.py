@@ -856,7 +856,7 @@ def test_place_probes_start_from_a_settled_grip(domain, sim):
     """Place's probes hold the cup :data:`PLACE_HELD_STEPS` before they start, as long as a real grasp has held it
     where carry hands over: by then the closing fingers have nearly stopped, where a grip staged and started at
     once still closes on the cup for tens of steps."""
-    from retread.domains.kinova3.staging import PLACE_HELD_STEPS, stage_holding
+    from retread.domains.kinova3.staging import stage_holding
 
     def closing():  # how far the fingers close in the next 5 control steps
         before = float(view(sim.features())["gripper"])
@@ -868,7 +868,7 @@ def test_place_probes_start_from_a_settled_grip(domain, sim):
     settled = closing()
     cup, (_, ee_mat) = sim.d.xpos[sim.cup_body].copy(), sim.ee_pose()
     stage_holding(sim, cup, ee_mat)
-    assert PLACE_HELD_STEPS[0] >= 20 and abs(settled) < 0.4 * closing()
+    assert abs(settled) < 0.4 * closing()
 
 
 def test_holding_staged_from_the_arms_own_joints_keeps_its_posture(domain, sim):

@@ -34,4 +34,4 @@ grasp: {}
 lift: {}
 carry: {}
 place:
-  probe_episodes: 2000  # its probes hold the cup up to 60 steps first, spread over all of INIT: 500 left carry's real ends a few neighbours each
+  probe_episodes: 2000  # a-priori AUROC on carry's real ends (dev seeds): 0.80 with 2000, 0.78 with 4000

@@ -52,8 +52,8 @@ IN_HAND_SHARE = 0.6  # of a cup-in-hand probe's draws off the calibrated grasp (
 #: control steps (drawn in this range) a place probe holds the cup, the gripper closing, before place starts: a real
 #: grasp has held it that long and more by the time carry hands over, and its grip has settled (the opening falls from
 #: 0.38 to 0.37 and the cup sinks ~1 mm in the fingers over ~30 steps; a full cup swings in them or falls out). From
-#: carry's real hand-overs re-staged and started at once, place set a full cup down in 48 % of the runs; held 30 steps
-#: first, 15 %; as carry left them, 14 % (development seeds)
+#: 65 of carry's real hand-overs of a full cup re-staged and started at once, place set it down in 48 % of the runs;
+#: held 30 steps first, in 15 % of the 39 the hold did not tip; as carry left them, in 14 % (development seeds)
 PLACE_HELD_STEPS = (20, 60)
 
 

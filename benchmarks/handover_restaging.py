@@ -13,7 +13,7 @@ is left out and counted), each from:
 - ``re-gripped``: the same hand pose and joints, the cup in the calibrated grasp and the arm at rest;
 - ``re-staged``: the same hand pose with the calibrated grasp, the arm's joints by IK from home, started at once:
   how place's probes were staged before they held the cup first
-  (:func:`~retread.domains.kinova3.staging.stage_holding`; now :data:`~retread.domains.kinova3.staging.PLACE_HELD_STEPS`).
+  (:func:`~retread.domains.kinova3.staging.stage_holding`; now :data:`~retread.domains.kinova3.staging.SETTLED_GRIP_STEPS`).
 
 The oracle's embedding of the four starts is nearly the same (the largest differences are written beside the
 rates), and so is place's a-priori competence there (written beside them too), so where their success differs, by

@@ -26,7 +26,7 @@ from retread.adaptation.library import Library
 from retread.adaptation.plans import PlanLedger
 from retread.defaults import DEFAULT_DOMAIN
 from retread.domains import domain_names
-from retread.domains.kinova3.staging import PLACE_HELD_STEPS
+from retread.domains.kinova3.staging import SETTLED_GRIP_STEPS
 from retread.domains.training import default_run_dir
 from retread.experiments.evaluation.ledger import Ledger
 from retread.experiments.calibration import CEILING_FOLDS
@@ -733,7 +733,7 @@ def restaging_section(domain: str) -> list[str]:
             "does not hold) and place's a-priori competence there hardly moves, yet where carry really left it place succeeds least, a full cup above all: the motion and, "
             "more, the grip a real grasp carried that far leaves (not the arm's posture: re-gripped and re-staged "
             "agree) are what place's staged probes, all at rest in the calibrated grasp or far off it, never held. "
-            f"Place's probes now hold the cup {PLACE_HELD_STEPS[0]}-{PLACE_HELD_STEPS[1]} control steps before place "
+            f"Place's probes now hold the cup {SETTLED_GRIP_STEPS[0]}-{SETTLED_GRIP_STEPS[1]} control steps before place "
             "starts, so their grip has settled as a real one has.", "",
             *table(["place started", "success", "competence predicted", *contents,
                     "largest change: hand / cup / tilt / arm joints"], rows)]

@@ -26,6 +26,7 @@ from retread.domains.kinova3.constants import (
     CUP_MASS,
     CUP_RADIUS,
     EE_DOWN_QUAT,
+    LIFT_HEIGHT,
     MIN_SEPARATION,
     TABLE_OFFSET,
 )
@@ -296,7 +297,7 @@ def test_term_implies_next_init_on_feature_batches(domain, sim):
 
 def test_carry_keeps_going_when_the_held_cup_dips_below_where_lift_stops(domain, sim):
     """Lift's TERM stops at LIFT_HEIGHT, carry's INIT: carry's maintenance must not end it for a millimetre's dip."""
-    from retread.domains.kinova3.constants import CARRY_MAINTAIN_HEIGHT, LIFT_HEIGHT
+    from retread.domains.kinova3.constants import CARRY_MAINTAIN_HEIGHT
 
     features = stage(domain, sim, "carry", np.random.default_rng(16))
     spec = domain.spec("carry")
@@ -853,7 +854,7 @@ def test_cup_in_hand_probes_cover_the_in_hand_poses_a_chain_hands_over(domain, o
 
 
 def test_place_probes_start_from_a_settled_grip(domain, sim):
-    """Place's probes hold the cup :data:`PLACE_HELD_STEPS` before they start, as long as a real grasp has held it
+    """Place's probes hold the cup :data:`SETTLED_GRIP_STEPS` before they start, as long as a real grasp has held it
     where carry hands over: by then the closing fingers have nearly stopped, where a grip staged and started at
     once still closes on the cup for tens of steps."""
     from retread.domains.kinova3.staging import stage_holding
@@ -869,6 +870,23 @@ def test_place_probes_start_from_a_settled_grip(domain, sim):
     cup, (_, ee_mat) = sim.d.xpos[sim.cup_body].copy(), sim.ee_pose()
     stage_holding(sim, cup, ee_mat)
     assert abs(settled) < 0.4 * closing()
+
+
+def test_carry_probes_reach_where_lift_hands_over(domain, sim):
+    """Some of carry's probes start where lift really ends, which the broad ones never do: the cup just lifted
+    over where the scene put it, the hand tilted past the broad probes' 10 deg (lift's own ends tilt it ~10 deg)."""
+    rng = np.random.default_rng(5)
+    handed_over = 0
+    for _ in range(12):
+        sim.new_scene(rng)
+        scene_cup = sim.d.xpos[sim.cup_body][:2].copy()
+        domain.probe_stager("carry")(sim, rng)
+        f = view(sim.features())
+        bottom = float(f["cup_pos"][2] - f["table_z"]) - CUP_HALF_HEIGHT
+        tilt = np.degrees(np.arccos(np.clip(float(opts.ee_down_cos(f)), -1.0, 1.0)))
+        over_the_cup = np.linalg.norm(f["cup_pos"][:2] - scene_cup) < 0.025
+        handed_over += bool(over_the_cup and bottom < LIFT_HEIGHT + 0.045 and tilt > 10.5)
+    assert handed_over >= 2
 
 
 def test_holding_staged_from_the_arms_own_joints_keeps_its_posture(domain, sim):

@@ -32,6 +32,7 @@ reach:
     critic_warmup: 5000
 grasp: {}
 lift: {}
-carry: {}
+carry:
+  probe_episodes: 1000  # half of them where lift hands over (staging.carry_probe)
 place:
   probe_episodes: 2000  # a-priori AUROC on carry's real ends (dev seeds): 0.80 with 2000, 0.78 with 4000

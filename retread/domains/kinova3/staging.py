@@ -49,12 +49,15 @@ IN_HAND_SHIFT = ((-0.015, 0.015), (-0.015, 0.01))  # m, :func:`sample_in_hand`'s
 IN_HAND_SWING_DEG = 55.0  # about the pads' axis
 IN_HAND_LEAN_DEG = 15.0  # about grip y: towards a pad
 IN_HAND_SHARE = 0.6  # of a cup-in-hand probe's draws off the calibrated grasp (the rest keep it, as origins do)
-#: control steps (drawn in this range) a place probe holds the cup, the gripper closing, before place starts: a real
-#: grasp has held it that long and more by the time carry hands over, and its grip has settled (the opening falls from
-#: 0.38 to 0.37 and the cup sinks ~1 mm in the fingers over ~30 steps; a full cup swings in them or falls out). From
-#: 65 of carry's real hand-overs of a full cup re-staged and started at once, place set it down in 48 % of the runs;
-#: held 30 steps first, in 15 % of the 39 the hold did not tip; as carry left them, in 14 % (development seeds)
-PLACE_HELD_STEPS = (20, 60)
+#: control steps (drawn in this range) a probe handed the cup by an upstream option holds it, the gripper closing,
+#: before it starts: a real grasp has held it that long and more by the time lift or carry hands over, and its grip has
+#: settled (the opening falls from 0.38 to 0.37 and the cup sinks ~1 mm in the fingers over ~30 steps; a full cup
+#: swings in them or falls out). From 65 of carry's real hand-overs of a full cup re-staged and started at once, place
+#: set it down in 48 % of the runs; held 30 steps first, in 15 % of the 39 the hold did not tip; as carry left them,
+#: in 14 % (development seeds)
+SETTLED_GRIP_STEPS = (20, 60)
+#: of carry's probes, the share drawn where lift hands over (:func:`carry_probe`)
+CARRY_HANDOVER_SHARE = 0.5
 
 
 # --- rotations -------------------------------------------------------------------
@@ -222,6 +225,11 @@ def probe_in_hand(rng) -> tuple[np.ndarray, np.ndarray] | None:
     return sample_in_hand(rng) if rng.uniform() < IN_HAND_SHARE else None
 
 
+def settled_grip_steps(rng) -> int:
+    """How long a probe handed the cup holds it before it starts: a draw from :data:`SETTLED_GRIP_STEPS`."""
+    return int(rng.integers(SETTLED_GRIP_STEPS[0], SETTLED_GRIP_STEPS[1] + 1))
+
+
 def redraw(sim: Kinova3Base, spec: OptionSpec, draw: Callable[[], bool]) -> None:
     """Call ``draw`` until it stages a clean state inside ``spec``'s INIT.
 
@@ -324,9 +332,22 @@ def carry_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 
 def carry_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Cup held anywhere over the table, bottom 11-30 cm up, yaw +-90 deg, tilted up to 10 deg, off the calibrated
-    grasp (:func:`sample_in_hand`) :data:`IN_HAND_SHARE` of the time."""
+    grasp (:func:`sample_in_hand`) :data:`IN_HAND_SHARE` of the time; or, :data:`CARRY_HANDOVER_SHARE` of the time,
+    where lift hands over: over where the scene put the cup (within 2 cm), bottom 10-14 cm up, yaw +-0.3 rad, the hand
+    tilted up to 20 deg, and held :data:`SETTLED_GRIP_STEPS` first.
+
+    A hand raised by a policy is not level (lift's own recorded ends tilt it ~10 deg, up to ~15), and carry ends more
+    tilted from a tilted start (19 against 17 deg), which place is steep in. Broad probes alone left the end model
+    taking its ends from carry's upright origin there: place after lift -> carry predicted 42 %, measured 29 %
+    (development seeds)."""
+    cup_xy = _cup_xy(sim)
 
     def draw():
+        if rng.uniform() < CARRY_HANDOVER_SHARE:
+            return _hold_at(
+                sim, cup_xy + sample_disk(rng, 0.02), rng.uniform(LIFT_HEIGHT, LIFT_HEIGHT + 0.04), rng.uniform(-0.3, 0.3),
+                sample_tilt(rng, 20.0), probe_in_hand(rng), settled_grip_steps(rng),
+            )
         xy = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.3, 0.3)]) + np.asarray(TABLE_OFFSET[:2])
         in_hand = probe_in_hand(rng)
         return _hold_at(
@@ -347,7 +368,7 @@ def place_origin(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
     """Cup held within 2.5 cm over the target, bottom 11-36 cm up, yaw +-90 deg, tilted up to 30 deg, off the
     calibrated grasp (:func:`sample_in_hand`) :data:`IN_HAND_SHARE` of the time, and held there
-    :data:`PLACE_HELD_STEPS` before place starts.
+    :data:`SETTLED_GRIP_STEPS` before place starts.
 
     All of INIT the arm can hold the cup in, not just where place trains: carry really ends
     21-33 cm up and 6-28 deg tilted, and probes only up to 25 cm and 10 deg left the
@@ -363,7 +384,7 @@ def place_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
             rng.uniform(-np.pi / 2, np.pi / 2),
             sample_tilt(rng, 30.0),
             probe_in_hand(rng),
-            int(rng.integers(PLACE_HELD_STEPS[0], PLACE_HELD_STEPS[1] + 1)),
+            settled_grip_steps(rng),
         )
 
     redraw(sim, SPECS["place"], draw)

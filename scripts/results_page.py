@@ -739,6 +739,24 @@ def restaging_section(domain: str) -> list[str]:
                     "largest change: hand / cup / tilt / arm joints"], rows)]
 
 
+def end_model_section(domain: str) -> list[str]:
+    found = read_json(FIGURES / f"{domain}-end-model.json")
+    if found is None:
+        return []
+    rows = [[row["option"], ci(row["measured"]), pct(row["from_real_starts"]), pct(row["from_end_model"]),
+             ci(row["prefix_measured"]), pct(row["prefix_predicted"])] for row in found["rows"]]
+    return [f"### Where the chain {found['chain']} really goes, and where the end model says it goes", "",
+            f"The chain run {found['episodes']} times from {found['chain'].split('-')[0]}'s own origin (seeds from "
+            f"{found['seed']}, development seeds; `{found['command']}`). Each later option's a-priori competence, averaged "
+            "over the starts it really had and over those the end model of the option before predicts from that "
+            "option's real starts: where the first is right and the second is not, the end model is what is wrong. "
+            "Carry's probes are half drawn where lift hands over (the hand tilted up to 20 deg, the grip settled): "
+            "before (the zoo before commit 02533cc, the same runs), the end model took carry's ends there from carry's "
+            "upright origin, and place after lift -> carry was predicted at 42 % on the end model's starts.", "",
+            *table(["option", "measured", "competence on its real starts", "on the end model's starts",
+                    "prefix measured", "prefix predicted"], rows)]
+
+
 def speed_section(domain: str) -> list[str]:
     lines = []
     env = read_json(FIGURES / f"{domain}-env-speed.json")
@@ -790,7 +808,7 @@ def page() -> str:
         library = Library.of(domain)
         lines += [f"## {domain}", ""]
         for section in (zoo_section(library), reuse_section(library), pairs_section(domain), competence_section(domain), repairs_section(library),
-                        unfinished_section(library), plans_section(library), plan_samples_section(domain, library), runs_section(domain), heldout_section(domain), protocol_section(domain), calibration_section(domain), restaging_section(domain),
+                        unfinished_section(library), plans_section(library), plan_samples_section(domain, library), runs_section(domain), heldout_section(domain), protocol_section(domain), calibration_section(domain), restaging_section(domain), end_model_section(domain),
                         speed_section(domain)):
             text = with_ids("\n".join(section), library).strip("\n")
             lines += [*text.splitlines(), ""] if text else []  # one blank line after each section

@@ -338,8 +338,8 @@ def carry_probe(sim: Kinova3Simulator, rng: np.random.Generator) -> None:
 
     A hand raised by a policy is not level (lift's own recorded ends tilt it ~10 deg, up to ~15), and carry ends more
     tilted from a tilted start (19 against 17 deg), which place is steep in. Broad probes alone left the end model
-    taking its ends from carry's upright origin there: place after lift -> carry predicted 42 %, measured 29 %
-    (development seeds)."""
+    taking its ends from carry's upright origin there: place after lift -> carry was predicted 42 % on the end model's
+    starts, 34 % with these probes, 29 % measured (``benchmarks/end_model.py``, development seeds)."""
     cup_xy = _cup_xy(sim)
 
     def draw():

@@ -29,6 +29,7 @@ import json
 import shlex
 import sys
 import time
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -71,6 +72,7 @@ def main() -> None:
         result = calibrate(args.task, args.domain, args.variants.split(","), args.episodes, args.seed,
                            practised=args.practised)
         result["seconds"] = time.perf_counter() - start
+        result["measured_at"] = datetime.now(timezone.utc).isoformat(timespec="seconds")  # the page leads with the newest
         result["command"] = command
     for estimator, s in result["summary"].items():
         intervals = (f"; the predicted interval for {result['episodes']} runs contains the measured rate on "

@@ -660,16 +660,21 @@ def plans_section(library: Library) -> list[str]:
 
 
 def calibration_section(domain: str) -> list[str]:
-    """The calibrations on held-out seeds (``calibration-<domain>-heldout-<seed>[-practised].json``, highest seed
-    first, the a-priori one before the practised one), then those on development seeds (``calibration-<domain>[-practised].json``)."""
+    """The calibrations on held-out seeds (``calibration-<domain>-heldout-<seed>[-practised].json``, the newest
+    measurement first, the a-priori one before the practised one), then those on development seeds
+    (``calibration-<domain>[-practised].json``)."""
     names = {path: re.fullmatch(rf"calibration-{re.escape(domain)}(?:-heldout-(\d+))?(-practised)?", path.stem)
              for path in FIGURES.glob(f"calibration-{domain}*.json")}
-    found = sorted(((path, match) for path, match in names.items() if match),
-                   key=lambda item: (item[1][1] is None, -int(item[1][1] or 0), item[1][2] is not None))
+    found = {path: (match, read_json(path)) for path, match in names.items() if match}
+    measured_at = {match[1]: data.get("measured_at", "") for match, data in found.values() if not match[2]}
+    order = sorted(found, key=lambda path: found[path][0][2] is not None)  # stable sorts: the last key leads
+    order.sort(key=lambda path: measured_at.get(found[path][0][1], ""), reverse=True)
+    order.sort(key=lambda path: found[path][0][1] is None)
     lines = []
-    for path, match in found:
+    for path in order:
+        match, data = found[path]
         seeds = "held-out seeds, chosen once after the last repair" if match[1] else "development seeds"
-        lines += calibration_tables(read_json(path), seeds, rel(path))
+        lines += calibration_tables(data, seeds, rel(path))
     return lines
 
 

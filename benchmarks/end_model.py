@@ -15,7 +15,6 @@ any domain; no a-priori prediction reads these runs.
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 import time
@@ -26,7 +25,7 @@ import numpy as np
 from retread.adaptation.library import Library
 from retread.composability.oracle import FORWARD_DRAWS_SEED
 from retread.domains.chain import measure_chain
-from retread.skills.io import write_bytes_atomic
+from retread.skills.io import write_json_atomic
 from retread.stats import rate_with_interval
 
 
@@ -71,7 +70,7 @@ def main() -> None:
               f"real starts {row['from_real_starts']:6.1%}, on the end model's {row['from_end_model']:6.1%}  | prefix "
               f"measured {p['rate']:6.1%}, predicted {row['prefix_predicted']:6.1%}")
     if args.json:
-        write_bytes_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
+        write_json_atomic(args.json, result)
 
 
 if __name__ == "__main__":

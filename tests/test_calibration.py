@@ -11,6 +11,9 @@ docs/figures/calibration-kinematic.json, from benchmarks/calibration.py, meet as
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -96,3 +99,17 @@ def test_each_variant_is_scored_with_its_own_entries(calibration):
         up, down = (library.record(option, mapping.get(option)) for option in row["pair"].split("-"))
         expected = oracle.pair(up, down).estimates["coverage"].predicted_success / up.own_success()
         assert row["estimators"]["coverage"]["pair_predicted"] == pytest.approx(expected), row
+
+
+def test_the_end_model_benchmark_judges_each_later_option_both_ways(tmp_path):
+    """benchmarks/end_model.py on the kinematic zoo: one row per option after the first, each with the measured rate
+    and the competence over the real starts and over the end model's."""
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "end_model.py"
+    out = tmp_path / "end-model.json"
+    subprocess.run([sys.executable, str(script), "--domain", "kinematic", "--chain", "lift-carry-place", "--episodes", "30",
+                    "--seed", "5", "--json", str(out)], check=True, capture_output=True)
+    found = json.loads(out.read_text())
+    assert [row["option"] for row in found["rows"]] == ["carry", "place"]
+    for row in found["rows"]:
+        assert 0.0 <= row["from_real_starts"] <= 1.0 and 0.0 <= row["from_end_model"] <= 1.0
+        assert row["measured"]["n"] > 0 and 0.0 <= row["prefix_predicted"] <= 1.0

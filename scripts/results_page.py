@@ -19,6 +19,7 @@ import re
 import sqlite3
 import subprocess
 import sys
+from datetime import datetime
 from pathlib import Path
 
 from retread.adaptation.adapters import get_adapter, pair_label
@@ -666,10 +667,10 @@ def calibration_section(domain: str) -> list[str]:
     names = {path: re.fullmatch(rf"calibration-{re.escape(domain)}(?:-heldout-(\d+))?(-practised)?", path.stem)
              for path in FIGURES.glob(f"calibration-{domain}*.json")}
     found = {path: (match, read_json(path)) for path, match in names.items() if match}
-    measured_at = {match[1]: data.get("measured_at", "") for match, data in found.values() if not match[2]}
-    order = sorted(found, key=lambda path: found[path][0][2] is not None)  # stable sorts: the last key leads
-    order.sort(key=lambda path: measured_at.get(found[path][0][1], ""), reverse=True)
-    order.sort(key=lambda path: found[path][0][1] is None)
+    measured_at = {match[1]: datetime.fromisoformat(data["measured_at"]).timestamp() if "measured_at" in data else 0.0
+                   for match, data in found.values() if not match[2]}
+    order = sorted(found, key=lambda path: (found[path][0][1] is None, -measured_at.get(found[path][0][1], 0.0),
+                                            found[path][0][2] is not None))
     lines = []
     for path in order:
         match, data = found[path]

@@ -44,7 +44,7 @@ def main() -> None:
     outcomes = measure_chain(library.domain, [(name, library.option(name).policy) for name in names], args.episodes, args.seed)
     oracle = library.oracle(estimator="competence")
     records = [library.record(name) for name in names]
-    prefix = oracle.sequence(records).prefix_success
+    prefix, _ = oracle.chain(records)  # the prefix alone: no bootstrap
     embed, layout = library.domain.oracle_embedding, library.domain.layout
     draws = np.random.default_rng(FORWARD_DRAWS_SEED)
     rows = []
